@@ -1,0 +1,658 @@
+"""Batched distance queries as Warp kernels: mesh SDF, capsule-vs-mesh and segment-vs-segment.
+
+A whole performance (every frame, every finger/bow/body primitive) is answered in one launch, on
+CUDA when present and on the CPU otherwise. Each query has three entry points:
+
+* a numpy one (``signed_distance``, ``segment_distance`` ...) for checks and reports;
+* a ``*_wp`` one taking and returning ``wp.array`` so it can be recorded on a ``wp.Tape``;
+* torch autograd wrappers (``sdf_torch``, ``segment_distance_torch``) for refinement.
+
+Gradients use Danskin's theorem: the minimising closest point / segment parameters are held
+constant while the distance is differentiated, which is exact wherever the minimiser is unique
+(away from medial axes and exact ties) and avoids differentiating through the BVH search.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterable
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+import warp as wp
+
+from elgar_phys.scene.warp_runtime import default_device, init_warp
+
+# |d1 x d2|^2 / (|d1|^2 |d2|^2) below this counts as parallel: the distance error from skipping the
+# interior solution is then at most ~1e-6 of the segment length.
+_PARALLEL_EPS = 1.0e-12
+# Below this distance (m) the direction p - closest is noise; use the face normal instead.
+_SURFACE_EPS = 1.0e-6
+
+Array = np.ndarray | wp.array
+
+
+class SDFResult(NamedTuple):
+    """Signed distance (negative inside), closest surface point and outward SDF gradient."""
+
+    sdf: Array
+    closest: Array
+    normal: Array
+
+
+class CapsuleResult(NamedTuple):
+    """Capsule clearance ``min_t sdf(axis(t)) - radius`` (negative = penetration depth).
+
+    ``t`` is the minimising axis parameter in [0, 1]; ``closest`` and ``normal`` belong to the
+    axis point there.
+    """
+
+    distance: Array
+    t: Array
+    closest: Array
+    normal: Array
+
+
+class SegmentResult(NamedTuple):
+    """Closest distance between segments and the parameters s (first) and t (second) in [0, 1]."""
+
+    distance: Array
+    s: Array
+    t: Array
+
+
+# --------------------------------------------------------------------------------------------
+# Warp functions
+# --------------------------------------------------------------------------------------------
+
+
+@wp.func
+def _stop_vec2(x: wp.vec2) -> wp.vec2:
+    return x
+
+
+@wp.func_grad(_stop_vec2)
+def _stop_vec2_grad(x: wp.vec2, adj_ret: wp.vec2):
+    pass
+
+
+@wp.func
+def _point_segment_param(p: wp.vec3, q0: wp.vec3, d: wp.vec3, dd: float) -> float:
+    if dd <= 0.0:
+        return 0.0
+    return wp.clamp(wp.dot(p - q0, d) / dd, 0.0, 1.0)
+
+
+@wp.func
+def _closest_on_segment(p: wp.vec3, a: wp.vec3, b: wp.vec3) -> wp.vec3:
+    d = b - a
+    return a + _point_segment_param(p, a, d, wp.dot(d, d)) * d
+
+
+@wp.func
+def _closest_on_triangle(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3) -> wp.vec3:
+    """Closest point via plane projection and edge projections.
+
+    Warp's own float32 barycentrics drift tangentially by ~1e-5 m on long thin triangles; that
+    barely moves the distance but tilts the gradient ``(p - c) / d`` badly near the surface.
+    """
+    n = wp.cross(b - a, c - a)
+    nn = wp.dot(n, n)
+    if nn > 0.0:
+        q = p - n * (wp.dot(p - a, n) / nn)
+        inside_bc = wp.dot(wp.cross(b - q, c - q), n) >= 0.0
+        inside_ca = wp.dot(wp.cross(c - q, a - q), n) >= 0.0
+        inside_ab = wp.dot(wp.cross(a - q, b - q), n) >= 0.0
+        if inside_bc and inside_ca and inside_ab:
+            return q
+    best = _closest_on_segment(p, a, b)
+    cand = _closest_on_segment(p, b, c)
+    if wp.length_sq(p - cand) < wp.length_sq(p - best):
+        best = cand
+    cand = _closest_on_segment(p, c, a)
+    if wp.length_sq(p - cand) < wp.length_sq(p - best):
+        best = cand
+    return best
+
+
+@wp.func
+def _closest_on_face(mesh: wp.uint64, face: int, p: wp.vec3) -> wp.vec3:
+    a = wp.mesh_eval_position(mesh, face, 1.0, 0.0)
+    b = wp.mesh_eval_position(mesh, face, 0.0, 1.0)
+    c = wp.mesh_eval_position(mesh, face, 0.0, 0.0)
+    return _closest_on_triangle(p, a, b, c)
+
+
+@wp.func
+def _closest_on_meshes(
+    mesh_ids: wp.array(dtype=wp.uint64), p: wp.vec3, max_dist: float, accuracy: float
+) -> tuple[wp.vec3, wp.vec3, float]:
+    """Closest point and its face normal over all meshes (by signed distance, i.e. union), and
+    the winding-number sign of p there (0 when nothing lies within ``max_dist``)."""
+    closest = p
+    face_normal = wp.vec3(0.0)
+    best_sign = float(0.0)  # noqa: UP018 - Warp needs a typed, mutable loop variable
+    best_val = float(max_dist)
+    for m in range(mesh_ids.shape[0]):
+        q = wp.mesh_query_point_sign_winding_number(mesh_ids[m], p, max_dist, accuracy, 0.5)
+        if q.result:
+            c = _closest_on_face(mesh_ids[m], q.face, p)
+            val = q.sign * wp.length(p - c)
+            if best_sign == 0.0 or val < best_val:
+                closest = c
+                face_normal = wp.mesh_eval_face_normal(mesh_ids[m], q.face)
+                best_sign = q.sign
+                best_val = val
+    return closest, face_normal, best_sign
+
+
+# Constant for differentiation (Danskin). This also matters for correctness: Warp's reverse pass
+# does not replay dynamic loops, so the loop's selection must live behind a custom adjoint.
+@wp.func_grad(_closest_on_meshes)
+def _closest_on_meshes_grad(
+    mesh_ids: wp.array(dtype=wp.uint64),
+    p: wp.vec3,
+    max_dist: float,
+    accuracy: float,
+    adj_closest: wp.vec3,
+    adj_face_normal: wp.vec3,
+    adj_sign: float,
+):
+    pass
+
+
+@wp.func
+def _mesh_sdf(
+    mesh_ids: wp.array(dtype=wp.uint64), p: wp.vec3, max_dist: float, accuracy: float
+) -> tuple[float, wp.vec3, wp.vec3]:
+    """Union SDF (negative inside) with closest point and outward gradient; points beyond
+    ``max_dist`` get (max_dist, p, 0)."""
+    closest, face_normal, sign = _closest_on_meshes(mesh_ids, p, max_dist, accuracy)
+    sdf = float(max_dist)
+    normal = wp.vec3(0.0)
+    if sign != 0.0:
+        d = p - closest
+        dist = wp.length(d)
+        if dist > _SURFACE_EPS:
+            sdf = sign * dist
+            normal = d * (sign / dist)
+        else:
+            normal = face_normal
+            sdf = wp.dot(d, normal)
+    return sdf, closest, normal
+
+
+@wp.func
+def _segment_params(p0: wp.vec3, p1: wp.vec3, q0: wp.vec3, q1: wp.vec3) -> wp.vec2:
+    """Minimising (s, t): the interior line-line solution if it lies in the unit square, else the
+    best of the four endpoint-vs-segment candidates. Robust for parallel and point segments."""
+    d1 = p1 - p0
+    d2 = q1 - q0
+    a = wp.dot(d1, d1)
+    e = wp.dot(d2, d2)
+
+    t = _point_segment_param(p0, q0, d2, e)
+    best = wp.vec2(0.0, t)
+    best_sq = wp.length_sq(p0 - (q0 + t * d2))
+
+    t = _point_segment_param(p1, q0, d2, e)
+    dsq = wp.length_sq(p1 - (q0 + t * d2))
+    if dsq < best_sq:
+        best = wp.vec2(1.0, t)
+        best_sq = dsq
+
+    s = _point_segment_param(q0, p0, d1, a)
+    dsq = wp.length_sq(p0 + s * d1 - q0)
+    if dsq < best_sq:
+        best = wp.vec2(s, 0.0)
+        best_sq = dsq
+
+    s = _point_segment_param(q1, p0, d1, a)
+    dsq = wp.length_sq(p0 + s * d1 - q1)
+    if dsq < best_sq:
+        best = wp.vec2(s, 1.0)
+        best_sq = dsq
+
+    # Cross-product form of the line-line solution keeps precision for near-parallel lines.
+    n = wp.cross(d1, d2)
+    nn = wp.dot(n, n)
+    if nn > _PARALLEL_EPS * a * e:
+        r = p0 - q0
+        s = wp.dot(n, wp.cross(d2, r)) / nn
+        t = wp.dot(n, wp.cross(d1, r)) / nn
+        if s >= 0.0 and s <= 1.0 and t >= 0.0 and t <= 1.0:
+            dsq = wp.length_sq(p0 + s * d1 - (q0 + t * d2))
+            if dsq < best_sq:
+                best = wp.vec2(s, t)
+    return best
+
+
+@wp.func
+def _segment_distance(p0: wp.vec3, p1: wp.vec3, q0: wp.vec3, q1: wp.vec3) -> wp.vec3:
+    """(distance, s, t) with the parameters held constant for the gradient."""
+    st = _stop_vec2(_segment_params(p0, p1, q0, q1))
+    d = wp.length(p0 + st[0] * (p1 - p0) - (q0 + st[1] * (q1 - q0)))
+    return wp.vec3(d, st[0], st[1])
+
+
+@wp.func
+def _axis_param(k: int, samples: int) -> float:
+    if samples == 1:
+        return 0.5
+    return float(k) / float(samples - 1)
+
+
+# --------------------------------------------------------------------------------------------
+# Kernels
+# --------------------------------------------------------------------------------------------
+
+
+@wp.kernel
+def _sdf_kernel(
+    mesh_ids: wp.array(dtype=wp.uint64),
+    points: wp.array(dtype=wp.vec3),
+    max_dist: float,
+    accuracy: float,
+    sdf: wp.array(dtype=float),
+    closest: wp.array(dtype=wp.vec3),
+    normal: wp.array(dtype=wp.vec3),
+):
+    i = wp.tid()
+    s, c, n = _mesh_sdf(mesh_ids, points[i], max_dist, accuracy)
+    sdf[i] = s
+    closest[i] = c
+    normal[i] = n
+
+
+@wp.kernel
+def _capsule_sample_kernel(
+    mesh_ids: wp.array(dtype=wp.uint64),
+    a: wp.array(dtype=wp.vec3),
+    b: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    samples: int,
+    max_dist: float,
+    accuracy: float,
+    value: wp.array2d(dtype=float),
+    closest: wp.array2d(dtype=wp.vec3),
+    normal: wp.array2d(dtype=wp.vec3),
+):
+    i, k = wp.tid()
+    t = _axis_param(k, samples)
+    s, c, n = _mesh_sdf(mesh_ids, a[i] + t * (b[i] - a[i]), max_dist, accuracy)
+    value[i, k] = s - radius[i]
+    closest[i, k] = c
+    normal[i, k] = n
+
+
+@wp.func
+def _row_argmin(value: wp.array2d(dtype=float), i: int, samples: int) -> int:
+    best = int(0)  # noqa: UP018 - Warp needs a typed, mutable loop variable
+    best_val = value[i, 0]
+    for k in range(1, samples):
+        v = value[i, k]
+        if v < best_val:
+            best_val = v
+            best = k
+    return best
+
+
+# The index is piecewise constant; the custom adjoint also keeps Warp's reverse pass from
+# skipping the dynamic loop.
+@wp.func_grad(_row_argmin)
+def _row_argmin_grad(value: wp.array2d(dtype=float), i: int, samples: int, adj_ret: int):
+    pass
+
+
+@wp.kernel
+def _capsule_min_kernel(
+    value: wp.array2d(dtype=float),
+    closest: wp.array2d(dtype=wp.vec3),
+    normal: wp.array2d(dtype=wp.vec3),
+    samples: int,
+    out_distance: wp.array(dtype=float),
+    out_t: wp.array(dtype=float),
+    out_closest: wp.array(dtype=wp.vec3),
+    out_normal: wp.array(dtype=wp.vec3),
+):
+    i = wp.tid()
+    best = _row_argmin(value, i, samples)
+    out_distance[i] = value[i, best]
+    out_t[i] = _axis_param(best, samples)
+    out_closest[i] = closest[i, best]
+    out_normal[i] = normal[i, best]
+
+
+@wp.kernel
+def _segment_kernel(
+    p0: wp.array(dtype=wp.vec3),
+    p1: wp.array(dtype=wp.vec3),
+    q0: wp.array(dtype=wp.vec3),
+    q1: wp.array(dtype=wp.vec3),
+    distance: wp.array(dtype=float),
+    s: wp.array(dtype=float),
+    t: wp.array(dtype=float),
+):
+    i = wp.tid()
+    r = _segment_distance(p0[i], p1[i], q0[i], q1[i])
+    distance[i] = r[0]
+    s[i] = r[1]
+    t[i] = r[2]
+
+
+@wp.kernel
+def _segment_pairs_kernel(
+    a0: wp.array(dtype=wp.vec3),
+    a1: wp.array(dtype=wp.vec3),
+    b0: wp.array(dtype=wp.vec3),
+    b1: wp.array(dtype=wp.vec3),
+    distance: wp.array2d(dtype=float),
+    s: wp.array2d(dtype=float),
+    t: wp.array2d(dtype=float),
+):
+    i, j = wp.tid()
+    r = _segment_distance(a0[i], a1[i], b0[j], b1[j])
+    distance[i, j] = r[0]
+    s[i, j] = r[1]
+    t[i, j] = r[2]
+
+
+# --------------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _as_points(x: Any, name: str) -> np.ndarray:
+    arr = np.ascontiguousarray(x, dtype=np.float32)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
+    return arr
+
+
+def _vec3(x: Any, name: str, device: wp.Device) -> wp.array:
+    return wp.array(_as_points(x, name), dtype=wp.vec3, device=device)
+
+
+def _needs_grad(*arrays: wp.array) -> bool:
+    return any(a.requires_grad for a in arrays)
+
+
+def _check_same_length(*arrays: wp.array) -> int:
+    n = arrays[0].shape[0]
+    if any(a.shape[0] != n for a in arrays):
+        raise ValueError(f"inputs must have equal length, got {[a.shape[0] for a in arrays]}")
+    return n
+
+
+def _to_numpy(result: tuple) -> Any:
+    return type(result)(*(f.numpy() for f in result))
+
+
+# --------------------------------------------------------------------------------------------
+# Mesh SDF
+# --------------------------------------------------------------------------------------------
+
+
+class MeshSDF:
+    """Signed distance to the union of one or more closed triangle meshes.
+
+    The sign comes from the generalised winding number, so concave shapes (e.g. a cello's C-bouts)
+    and slightly imperfect meshes are classified correctly. Queries farther than ``max_dist`` from
+    every mesh report ``sdf = max_dist`` (outside), ``closest = point`` and a zero normal; keep
+    ``max_dist`` above the meshes' half thickness so inside points are never truncated.
+    """
+
+    def __init__(
+        self,
+        parts: Iterable[tuple[np.ndarray, np.ndarray]],
+        *,
+        max_dist: float = 10.0,
+        winding_accuracy: float = 2.0,
+        device: str | None = None,
+    ) -> None:
+        init_warp()
+        self.device = wp.get_device(device or default_device())
+        self.max_dist = float(max_dist)
+        self.winding_accuracy = float(winding_accuracy)
+        self._meshes: list[wp.Mesh] = []
+        for vertices, faces in parts:
+            v = _as_points(vertices, "vertices")
+            f = np.ascontiguousarray(faces, dtype=np.int32)
+            if f.ndim != 2 or f.shape[1] != 3 or f.size == 0:
+                raise ValueError(f"faces must have shape (F, 3), got {f.shape}")
+            if f.min() < 0 or f.max() >= len(v):
+                raise ValueError("face indices out of range")
+            self._meshes.append(
+                wp.Mesh(
+                    points=wp.array(v, dtype=wp.vec3, device=self.device),
+                    indices=wp.array(f.reshape(-1), dtype=wp.int32, device=self.device),
+                    support_winding_number=True,
+                )
+            )
+        if not self._meshes:
+            raise ValueError("MeshSDF needs at least one mesh")
+        self._ids = wp.array([m.id for m in self._meshes], dtype=wp.uint64, device=self.device)
+
+    @classmethod
+    def from_trimesh(cls, *meshes: Any, **kwargs: Any) -> MeshSDF:
+        """Build from ``trimesh.Trimesh`` objects (their ``vertices``/``faces``)."""
+        return cls([(m.vertices, m.faces) for m in meshes], **kwargs)
+
+    @property
+    def num_meshes(self) -> int:
+        return len(self._meshes)
+
+    def signed_distance_wp(self, points: wp.array) -> SDFResult:
+        """Warp-array query (recordable on a ``wp.Tape``); ``points`` is a (N,) vec3 array."""
+        n = points.shape[0]
+        grad = _needs_grad(points)
+        out = SDFResult(
+            wp.empty(n, dtype=float, device=self.device, requires_grad=grad),
+            wp.empty(n, dtype=wp.vec3, device=self.device, requires_grad=grad),
+            wp.empty(n, dtype=wp.vec3, device=self.device, requires_grad=grad),
+        )
+        wp.launch(
+            _sdf_kernel,
+            dim=n,
+            inputs=[self._ids, points, self.max_dist, self.winding_accuracy],
+            outputs=list(out),
+            device=self.device,
+        )
+        return out
+
+    def signed_distance(self, points: np.ndarray) -> SDFResult:
+        """Signed distance of (N, 3) points: returns sdf (N,), closest (N, 3), normal (N, 3)."""
+        return _to_numpy(self.signed_distance_wp(_vec3(points, "points", self.device)))
+
+    def capsule_signed_distance_wp(
+        self, a: wp.array, b: wp.array, radius: wp.array, samples: int = 8
+    ) -> CapsuleResult:
+        """Warp-array capsule query; one launch over N x samples axis points, then a min-reduce."""
+        if samples < 1:
+            raise ValueError("samples must be >= 1")
+        n = _check_same_length(a, b, radius)
+        grad = _needs_grad(a, b, radius)
+
+        def empty(shape: Any, dtype: Any) -> wp.array:
+            return wp.empty(shape, dtype=dtype, device=self.device, requires_grad=grad)
+
+        value = empty((n, samples), float)
+        closest = empty((n, samples), wp.vec3)
+        normal = empty((n, samples), wp.vec3)
+        wp.launch(
+            _capsule_sample_kernel,
+            dim=(n, samples),
+            inputs=[self._ids, a, b, radius, samples, self.max_dist, self.winding_accuracy],
+            outputs=[value, closest, normal],
+            device=self.device,
+        )
+        out = CapsuleResult(empty(n, float), empty(n, float), empty(n, wp.vec3), empty(n, wp.vec3))
+        wp.launch(
+            _capsule_min_kernel,
+            dim=n,
+            inputs=[value, closest, normal, samples],
+            outputs=list(out),
+            device=self.device,
+        )
+        return out
+
+    def capsule_signed_distance(
+        self, a: np.ndarray, b: np.ndarray, radius: np.ndarray | float, samples: int = 8
+    ) -> CapsuleResult:
+        """Capsules with axis a->b (N, 3) and radius (N,) or scalar, sampled at ``samples``
+        evenly spaced axis points (endpoints included)."""
+        a_wp = _vec3(a, "a", self.device)
+        r = np.broadcast_to(np.asarray(radius, dtype=np.float32), (a_wp.shape[0],))
+        r_wp = wp.array(np.ascontiguousarray(r), dtype=float, device=self.device)
+        return _to_numpy(
+            self.capsule_signed_distance_wp(a_wp, _vec3(b, "b", self.device), r_wp, samples)
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Segment distances
+# --------------------------------------------------------------------------------------------
+
+
+def segment_distance_wp(p0: wp.array, p1: wp.array, q0: wp.array, q1: wp.array) -> SegmentResult:
+    """Row-wise segment distance on warp vec3 arrays (recordable on a ``wp.Tape``)."""
+    init_warp()
+    n = _check_same_length(p0, p1, q0, q1)
+    grad = _needs_grad(p0, p1, q0, q1)
+    out = SegmentResult(
+        *(wp.empty(n, dtype=float, device=p0.device, requires_grad=grad) for _ in range(3))
+    )
+    wp.launch(_segment_kernel, dim=n, inputs=[p0, p1, q0, q1], outputs=list(out), device=p0.device)
+    return out
+
+
+def segment_distance(
+    p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray, device: str | None = None
+) -> SegmentResult:
+    """Closest distance between segments p0->p1 and q0->q1, row by row, all (N, 3)."""
+    init_warp()
+    dev = wp.get_device(device or default_device())
+    names = ("p0", "p1", "q0", "q1")
+    args = [_vec3(x, name, dev) for x, name in zip((p0, p1, q0, q1), names, strict=True)]
+    return _to_numpy(segment_distance_wp(*args))
+
+
+def segment_distance_pairs_wp(
+    a0: wp.array, a1: wp.array, b0: wp.array, b1: wp.array
+) -> SegmentResult:
+    """All-pairs segment distance on warp arrays; results are (N, M)."""
+    init_warp()
+    n = _check_same_length(a0, a1)
+    m = _check_same_length(b0, b1)
+    grad = _needs_grad(a0, a1, b0, b1)
+    out = SegmentResult(
+        *(wp.empty((n, m), dtype=float, device=a0.device, requires_grad=grad) for _ in range(3))
+    )
+    wp.launch(
+        _segment_pairs_kernel, dim=(n, m), inputs=[a0, a1, b0, b1], outputs=list(out),
+        device=a0.device,
+    )
+    return out
+
+
+def segment_distance_pairs(
+    a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray, device: str | None = None
+) -> SegmentResult:
+    """Distance of every segment a0[i]->a1[i] (N) to every segment b0[j]->b1[j] (M): (N, M)."""
+    init_warp()
+    dev = wp.get_device(device or default_device())
+    names = ("a0", "a1", "b0", "b1")
+    args = [_vec3(x, name, dev) for x, name in zip((a0, a1, b0, b1), names, strict=True)]
+    return _to_numpy(segment_distance_pairs_wp(*args))
+
+
+# --------------------------------------------------------------------------------------------
+# Torch autograd wrappers
+# --------------------------------------------------------------------------------------------
+
+
+def _torch_to_warp(
+    t: torch.Tensor, device: wp.Device, dtype: Any, requires_grad: bool = False
+) -> wp.array:
+    """Zero-copy view when the tensor already lives on ``device`` as float32, else a copy."""
+    t32 = t.detach().to(torch.float32).contiguous()
+    if wp.device_from_torch(t32.device) == device:
+        grad = torch.zeros_like(t32) if requires_grad else None
+        return wp.from_torch(t32, dtype=dtype, requires_grad=requires_grad, grad=grad)
+    return wp.array(t32.cpu().numpy(), dtype=dtype, device=device, requires_grad=requires_grad)
+
+
+def _warp_to_torch(a: wp.array, like: tuple[torch.device, torch.dtype]) -> torch.Tensor:
+    """Copy out, so later reuse of warp buffers can never alias what torch holds."""
+    device, dtype = like
+    if wp.device_from_torch(device) == a.device:
+        t = wp.to_torch(a, requires_grad=False)
+    else:
+        t = torch.from_numpy(a.numpy())
+    return t.to(device=device, dtype=dtype, copy=True)
+
+
+def _torch_stream(t: torch.Tensor, device: wp.Device) -> contextlib.AbstractContextManager:
+    """Run warp on torch's current stream when sharing CUDA memory, so the two stay ordered."""
+    if t.is_cuda and device.is_cuda:
+        return wp.ScopedStream(wp.stream_from_torch(t.device))
+    return contextlib.nullcontext()
+
+
+class _TapeFunction(torch.autograd.Function):
+    """Runs a warp query under a ``wp.Tape`` and replays it backwards for torch."""
+
+    @staticmethod
+    def forward(ctx: Any, query: Any, device: Any, *tensors: torch.Tensor) -> torch.Tensor:
+        grad = any(ctx.needs_input_grad[2:])
+        like = [(t.device, t.dtype) for t in tensors]
+        with _torch_stream(tensors[0], device):
+            inputs = [_torch_to_warp(t, device, wp.vec3, requires_grad=grad) for t in tensors]
+            if not grad:
+                return _warp_to_torch(query(*inputs), like[0])
+            tape = wp.Tape()
+            with tape:
+                out = query(*inputs)
+            ctx.tape, ctx.inputs, ctx.out, ctx.like = tape, inputs, out, like
+            return _warp_to_torch(out, like[0])
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        with _torch_stream(grad_out, ctx.out.device):
+            grad_wp = _torch_to_warp(grad_out, ctx.out.device, wp.float32)
+            ctx.tape.backward(grads={ctx.out: grad_wp})
+            grads = [_warp_to_torch(x.grad, lk) for x, lk in zip(ctx.inputs, ctx.like, strict=True)]
+        ctx.tape = ctx.inputs = ctx.out = None
+        return (None, None, *grads)
+
+
+def sdf_torch(mesh_sdf: MeshSDF, points: torch.Tensor) -> torch.Tensor:
+    """Differentiable signed distance of (..., 3) points; returns (...,) in the input dtype."""
+    flat = points.reshape(-1, 3)
+
+    def query(p: wp.array) -> wp.array:
+        return mesh_sdf.signed_distance_wp(p).sdf
+
+    return _TapeFunction.apply(query, mesh_sdf.device, flat).reshape(points.shape[:-1])
+
+
+def segment_distance_torch(
+    p0: torch.Tensor, p1: torch.Tensor, q0: torch.Tensor, q1: torch.Tensor
+) -> torch.Tensor:
+    """Differentiable segment-segment distance of broadcastable (..., 3) endpoints.
+
+    Broadcasting gives all pairs too, e.g. fingers (F, 1, 3) against strings (1, S, 3) -> (F, S).
+    """
+    init_warp()
+    p0, p1, q0, q1 = torch.broadcast_tensors(p0, p1, q0, q1)
+    shape = p0.shape[:-1]
+    flat = [x.reshape(-1, 3) for x in (p0, p1, q0, q1)]
+
+    def query(*arrays: wp.array) -> wp.array:
+        return segment_distance_wp(*arrays).distance
+
+    # CUDA tensors are used in place; CPU tensors still go to the GPU when there is one.
+    device = wp.device_from_torch(p0.device) if p0.is_cuda else wp.get_device(default_device())
+    return _TapeFunction.apply(query, device, *flat).reshape(shape)

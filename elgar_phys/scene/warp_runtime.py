@@ -1,0 +1,39 @@
+"""One place that configures and starts NVIDIA Warp, so all callers share one cache and device."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import warp as wp
+
+_initialized = False
+
+
+def _cache_dir() -> str:
+    env = os.environ.get("WARP_CACHE_PATH")
+    if env:
+        return env
+    return str(Path.home() / ".cache" / "elgar-phys" / "warp")
+
+
+def init_warp() -> None:
+    """Start Warp once with a project-local kernel cache and no banner; later calls are no-ops.
+
+    The cache directory only takes effect if Warp has not already been initialised elsewhere.
+    """
+    global _initialized
+    if _initialized:
+        return
+    wp.config.kernel_cache_dir = _cache_dir()
+    wp.config.quiet = True  # Warp < 1.10
+    if hasattr(wp.config, "log_level"):  # newer Warp gates the banner by log level instead
+        wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    _initialized = True
+
+
+def default_device() -> str:
+    """Return ``"cuda"`` when a CUDA device is usable, else ``"cpu"``."""
+    init_warp()
+    return "cuda" if wp.is_cuda_available() else "cpu"

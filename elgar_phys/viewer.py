@@ -1,0 +1,166 @@
+"""Watch a motion: the interactive MuJoCo viewer, and offscreen rendering to video or PNG."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from elgar_phys.motion import Motion
+
+
+@dataclass
+class RenderConfig:
+    camera: str = "front"
+    width: int = 1280
+    height: int = 720
+    crf: int = 20
+
+
+def _posed_frames(motion: Motion):
+    from elgar_phys.scene.pose import motion_qpos, scene_model
+
+    model = scene_model(motion.betas)
+    return model, motion_qpos(motion, model)
+
+
+def render_frames(motion: Motion, config: RenderConfig, frames: list[int] | None = None,
+                  progress: bool = True):
+    """Yield RGB frames (H, W, 3) uint8 of the motion seen from a named camera."""
+    import mujoco
+    from tqdm import tqdm
+
+    model, qpos = _posed_frames(motion)
+    if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, config.camera) < 0:
+        names = [model.camera(i).name for i in range(model.ncam)]
+        raise ValueError(f"unknown camera '{config.camera}'; choose from {', '.join(names)}")
+    data = mujoco.MjData(model)
+    renderer = mujoco.Renderer(model, config.height, config.width)
+    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+    indices = list(range(motion.num_frames)) if frames is None else frames
+    try:
+        for i in tqdm(indices, desc="render", unit="frame", disable=not progress):
+            data.qpos[:] = qpos[i]
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)  # cameras are placed here, not in mj_kinematics
+            renderer.update_scene(data, camera=config.camera)
+            yield renderer.render()
+    finally:
+        renderer.close()
+
+
+def render_png(motion: Motion, out: Path, frame: int, config: RenderConfig) -> Path:
+    import imageio.v3 as iio
+
+    image = next(render_frames(motion, config, [frame], progress=False))
+    tmp = out.with_name(f".tmp-{out.name}")
+    iio.imwrite(tmp, image, extension=".png")
+    os.replace(tmp, out)
+    return out
+
+
+def _ffmpeg() -> str:
+    import imageio_ffmpeg
+
+    return imageio_ffmpeg.get_ffmpeg_exe()
+
+
+def render_video(motion: Motion, out: Path, config: RenderConfig, audio: Path | None = None
+                 ) -> Path:
+    """Encode H.264 at the motion's frame rate; mux `audio` in (trimmed to the video) if given."""
+    import imageio.v2 as imageio
+
+    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+        silent = Path(tmp) / "video.mp4"
+        writer = imageio.get_writer(silent, fps=motion.fps, codec="libx264", quality=None,
+                                    ffmpeg_params=["-crf", str(config.crf)],
+                                    macro_block_size=8, ffmpeg_log_level="error")
+        try:
+            for image in render_frames(motion, config):
+                writer.append_data(image)
+        finally:
+            writer.close()
+        final = Path(tmp) / "final.mp4"
+        if audio is not None:
+            cmd = [_ffmpeg(), "-loglevel", "error", "-y", "-i", str(silent), "-i", str(audio),
+                   "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac",
+                   "-b:a", "192k", "-shortest", str(final)]
+            subprocess.run(cmd, check=True)
+        else:
+            shutil.move(silent, final)
+        os.replace(final, out)
+    return out
+
+
+class _Playback:
+    """Key handling of the viewer: space pauses, right/left arrows step while paused."""
+
+    SPACE, RIGHT, LEFT = 32, 262, 263
+
+    def __init__(self) -> None:
+        self.paused = False
+        self.step = 0
+
+    def key(self, keycode: int) -> None:
+        if keycode == self.SPACE:
+            self.paused = not self.paused
+        elif keycode == self.RIGHT:
+            self.step += 1
+        elif keycode == self.LEFT:
+            self.step -= 1
+
+
+def _start_audio(audio: Path | None, offset_s: float):
+    if audio is None:
+        return None
+    try:
+        import sounddevice as sd
+        import soundfile as sf
+    except ImportError:
+        print("audio playback needs `pip install sounddevice`; playing silently")
+        return None
+    samples, sr = sf.read(str(audio), dtype="float32", always_2d=True)
+    sd.play(samples[int(offset_s * sr):], sr)
+    return sd
+
+
+def view(motion: Motion, audio: Path | None = None, loop: bool = True) -> None:
+    """Play the motion in real time in MuJoCo's passive viewer (space: pause; arrows: step)."""
+    import mujoco
+    import mujoco.viewer
+
+    model, qpos = _posed_frames(motion)
+    data = mujoco.MjData(model)
+    playback = _Playback()
+    frame = 0
+    with mujoco.viewer.launch_passive(model, data, key_callback=playback.key) as handle:
+        player = _start_audio(audio, 0.0)
+        start = time.perf_counter()
+        while handle.is_running():
+            if playback.paused:
+                if player is not None:
+                    player.stop()
+                    player = None
+                frame = int(np.clip(frame + playback.step, 0, motion.num_frames - 1))
+                playback.step = 0
+                start = time.perf_counter() - frame / motion.fps
+            else:
+                if player is None and audio is not None:
+                    player = _start_audio(audio, frame / motion.fps)
+                frame = int((time.perf_counter() - start) * motion.fps)
+                if frame >= motion.num_frames:
+                    if not loop:
+                        break
+                    frame, start = 0, time.perf_counter()
+                    player = _start_audio(audio, 0.0)
+            data.qpos[:] = qpos[frame]
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)
+            handle.sync()
+            time.sleep(max(0.0, 1.0 / (2 * motion.fps)))

@@ -31,6 +31,19 @@ def _check_audio_path(audio: Path | None) -> None:
         raise UsageError(f"{audio}: no such audio file")
 
 
+def _smplx_dir(args: argparse.Namespace) -> str | None:
+    d = getattr(args, "smplx_model", None)
+    if d is None:
+        return None
+    if not Path(d).exists():
+        raise UsageError(f"{d}: no such SMPL-X model folder")
+    try:
+        import smplx  # noqa: F401
+    except ImportError:
+        raise UsageError("--smplx-model needs the smplx package: pip install smplx") from None
+    return str(d)
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     m = _load(args)
     bow = "absent" if m.bow_dir is None else "present"
@@ -44,7 +57,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     m = _load(args)
     from elgar_phys.viewer import view
 
-    view(m, audio=args.audio, loop=not args.once)
+    view(m, audio=args.audio, loop=not args.once, smplx_model_dir=_smplx_dir(args))
     return 0
 
 
@@ -61,7 +74,8 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise UsageError(str(err)) from None
     from elgar_phys.viewer import RenderConfig, render_png, render_video
 
-    config = RenderConfig(camera=args.camera, width=args.width, height=args.height)
+    config = RenderConfig(camera=args.camera, width=args.width, height=args.height,
+                          smplx_model_dir=_smplx_dir(args))
     try:
         if out.suffix.lower() == ".png":
             if not 0 <= args.frame < m.num_frames:
@@ -83,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("motion", type=Path, help="motion .npz")
         p.add_argument("--bow", type=Path, default=None,
                        help="bow direction from another file (.npy (T,3) or .npz with bow_dir)")
+        p.add_argument("--smplx-model", type=Path, default=None, metavar="DIR",
+                       help="use exact joints from SMPL-X model files (needs `pip install smplx`)")
 
     p = sub.add_parser("info", help="validate a motion file and summarise it")
     motion_args(p)

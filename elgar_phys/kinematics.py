@@ -45,8 +45,9 @@ class BodyModel:
         self.frog_joints = torch.as_tensor(skeleton.FROG_JOINTS, device=self.device)
 
     @classmethod
-    def from_betas(cls, betas: np.ndarray | None = None, **kwargs) -> BodyModel:
-        return cls(skeleton.rest_joints(betas), **kwargs)
+    def from_betas(cls, betas: np.ndarray | None = None, smplx_model_dir: str | None = None,
+                   **kwargs) -> BodyModel:
+        return cls(skeleton.rest_joints(betas, smplx_model_dir), **kwargs)
 
     def to(self, dtype: torch.dtype | None = None, device: torch.device | str | None = None
            ) -> BodyModel:

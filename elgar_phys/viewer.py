@@ -18,16 +18,17 @@ from elgar_phys.motion import Motion
 @dataclass
 class RenderConfig:
     camera: str = "front"
+    smplx_model_dir: str | None = None
     width: int = 1280
     height: int = 720
     crf: int = 20
 
 
-def _posed_frames(motion: Motion):
+def _posed_frames(motion: Motion, smplx_model_dir: str | None = None):
     from elgar_phys.scene.pose import motion_qpos, scene_model
 
-    model = scene_model(motion.betas)
-    return model, motion_qpos(motion, model)
+    model = scene_model(motion.betas, smplx_model_dir)
+    return model, motion_qpos(motion, model, smplx_model_dir=smplx_model_dir)
 
 
 def render_frames(motion: Motion, config: RenderConfig, frames: list[int] | None = None,
@@ -36,7 +37,7 @@ def render_frames(motion: Motion, config: RenderConfig, frames: list[int] | None
     import mujoco
     from tqdm import tqdm
 
-    model, qpos = _posed_frames(motion)
+    model, qpos = _posed_frames(motion, config.smplx_model_dir)
     if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, config.camera) < 0:
         names = [model.camera(i).name for i in range(model.ncam)]
         raise ValueError(f"unknown camera '{config.camera}'; choose from {', '.join(names)}")
@@ -130,12 +131,13 @@ def _start_audio(audio: Path | None, offset_s: float):
     return sd
 
 
-def view(motion: Motion, audio: Path | None = None, loop: bool = True) -> None:
+def view(motion: Motion, audio: Path | None = None, loop: bool = True,
+         smplx_model_dir: str | None = None) -> None:
     """Play the motion in real time in MuJoCo's passive viewer (space: pause; arrows: step)."""
     import mujoco
     import mujoco.viewer
 
-    model, qpos = _posed_frames(motion)
+    model, qpos = _posed_frames(motion, smplx_model_dir)
     data = mujoco.MjData(model)
     playback = _Playback()
     frame = 0

@@ -73,3 +73,24 @@ def test_batch_shape_is_free():
     flat = body(aa, trans)
     batched = body(aa.reshape(2, 3, 55, 3), trans.reshape(2, 3, 3))
     np.testing.assert_allclose(batched.joints.reshape(6, 55, 3), flat.joints, atol=1e-12)
+
+
+def test_smplx_model_option_uses_the_packages_joints(monkeypatch, tmp_path):
+    """With the user's SMPL-X files, joints come from `smplx` (stubbed here: no model files)."""
+    import sys
+    import types
+
+    expected = skeleton.rest_joints() + 0.01
+
+    class FakeOutput:
+        joints = torch.as_tensor(np.concatenate([expected, np.zeros((72, 3))]))[None]
+
+    class FakeModel:
+        def __call__(self, betas, return_full_pose):
+            assert betas.shape == (1, 10)
+            return FakeOutput()
+
+    fake = types.SimpleNamespace(create=lambda *a, **k: FakeModel())
+    monkeypatch.setitem(sys.modules, "smplx", fake)
+    body = BodyModel.from_betas(None, smplx_model_dir=str(tmp_path), dtype=torch.float64)
+    np.testing.assert_allclose(body.joints_rest_np, expected, atol=1e-12)

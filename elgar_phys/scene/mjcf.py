@@ -77,6 +77,7 @@ class SceneConfig:
     cameras: tuple[CameraConfig, ...] = DEFAULT_CAMERAS
     head_camera: HeadCameraConfig = field(default_factory=HeadCameraConfig)
     convex_slices: int = 16
+    smplx_model_dir: str | None = None  # exact joints from the user's SMPL-X files
 
 
 def _f(*values: float) -> str:
@@ -278,7 +279,7 @@ def build_scene(config: SceneConfig | None = None, geom: CelloGeometry | None = 
 
     config = config or SceneConfig()
     geom = geom or default_cello()
-    joints = skeleton.rest_joints(np.asarray(config.betas))
+    joints = skeleton.rest_joints(np.asarray(config.betas), config.smplx_model_dir)
     meshes = cello_meshes(geom)
     parts = body_convex_parts(geom, n_slices=config.convex_slices)
 

@@ -32,14 +32,16 @@ def model_from_files(files: dict[str, str]) -> mujoco.MjModel:
 
 
 @lru_cache(maxsize=4)
-def _scene_model(betas: tuple[float, ...]) -> mujoco.MjModel:
-    return model_from_files(build_scene(SceneConfig(betas=betas)))
+def _scene_model(betas: tuple[float, ...], smplx_model_dir: str | None) -> mujoco.MjModel:
+    return model_from_files(build_scene(SceneConfig(betas=betas,
+                                                    smplx_model_dir=smplx_model_dir)))
 
 
-def scene_model(betas: np.ndarray | None = None) -> mujoco.MjModel:
+def scene_model(betas: np.ndarray | None = None, smplx_model_dir: str | None = None
+                ) -> mujoco.MjModel:
     """The scene for a body shape (default: SPD-GEN's average body), built from the definitions."""
     b = skeleton.BodyConfig().betas if betas is None else tuple(float(v) for v in betas)
-    return _scene_model(tuple(round(v, 10) for v in b))
+    return _scene_model(tuple(round(v, 10) for v in b), smplx_model_dir)
 
 
 def load_committed_scene(mjcf_dir: str | Path) -> mujoco.MjModel:
@@ -63,10 +65,11 @@ class QposLayout:
 
 
 def motion_qpos(motion: Motion, model: mujoco.MjModel, body: BodyModel | None = None,
-                cello: CelloGeometry | None = None) -> np.ndarray:
+                cello: CelloGeometry | None = None, smplx_model_dir: str | None = None
+                ) -> np.ndarray:
     """(T, nq) qpos for every frame of `motion`."""
     layout = QposLayout.of(model)
-    body = body or BodyModel.from_betas(motion.betas, dtype=torch.float64)
+    body = body or BodyModel.from_betas(motion.betas, smplx_model_dir, dtype=torch.float64)
     cello = cello or default_cello()
     rot = motion.rotation_matrices(torch.float64)
     trans = torch.as_tensor(motion.trans, dtype=torch.float64)

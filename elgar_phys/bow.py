@@ -43,3 +43,23 @@ def bow_frame(bow_dir: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
     z = z / np.linalg.norm(z, axis=-1, keepdims=True)
     y = np.cross(z, x)
     return np.stack([x, y, z], -1)
+
+
+@dataclass(frozen=True)
+class BowSegment:
+    """A bow part as a capsule in the bow frame (x frog→tip, z toward the stick)."""
+
+    name: str
+    start: tuple[float, float, float]
+    end: tuple[float, float, float]
+    radius: float
+
+
+def bow_segments(bow: BowGeometry) -> tuple[BowSegment, ...]:
+    """Hair ribbon (its centre line, half its thickness) and stick, as used by every query."""
+    L = bow.length
+    return (
+        BowSegment("hair", (0.0, 0.0, 0.0), (L, 0.0, 0.0), bow.hair_thickness / 2),
+        BowSegment("stick", (-0.03, 0.0, bow.stick_offset_frog),
+                   (L + 0.012, 0.0, bow.stick_offset_tip), bow.stick_radius_frog),
+    )

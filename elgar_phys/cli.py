@@ -89,6 +89,110 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
+
+
+def _motion_files(paths: list[Path]) -> list[Path]:
+    files: list[Path] = []
+    for p in paths:
+        if p.is_dir():
+            found = sorted(q for q in p.glob("*.npz") if not q.name.startswith("."))
+            if not found:
+                raise UsageError(f"{p}: folder holds no .npz motion files")
+            files += found
+        else:
+            files.append(p)
+    return files
+
+
+def _sibling_audio(motion_path: Path) -> Path | None:
+    for suffix in AUDIO_SUFFIXES:
+        candidate = motion_path.with_suffix(suffix)
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _check_one(job: dict):
+    """Check one file (runs in a worker process); returns (report | None, error | None)."""
+    from elgar_phys.audio import AudioError, PitchConfig
+    from elgar_phys.check import CheckConfig, check_motion
+    from elgar_phys.targets import targets_from_audio, targets_from_f0
+
+    try:
+        motion = load_motion(job["motion"], bow=job["bow"])
+        reference = load_motion(job["reference"]) if job["reference"] else None
+        targets = None
+        if job["audio"] is not None:
+            targets = targets_from_audio(job["audio"], motion.num_frames, motion.fps,
+                                         pitch_config=PitchConfig(model=job["pitch_model"]))
+        elif motion.f0 is not None:
+            targets = targets_from_f0(motion.f0)
+        config = CheckConfig(with_mujoco=not job["no_mujoco"])
+        report = check_motion(motion, targets, reference, config, job["thresholds"],
+                              name=Path(job["motion"]).name)
+        return report, None
+    except (MotionError, AudioError, UsageError) as err:
+        return None, str(err)
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from elgar_phys.check import Thresholds
+    from elgar_phys.report import format_report, plot_report, write_json
+
+    files = _motion_files(args.motions)
+    if args.audio is not None and len(files) > 1:
+        raise UsageError("--audio applies to one motion; for several, put <name>.wav beside each")
+    _check_audio_path(args.audio)
+    for f in (args.reference, args.thresholds):
+        if f is not None and not Path(f).is_file():
+            raise UsageError(f"{f}: no such file")
+    try:
+        thresholds = Thresholds.from_json(args.thresholds) if args.thresholds else Thresholds()
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    for out in (args.json, args.plot):
+        if out is not None:
+            _check_output(out if len(files) == 1 or out == args.json else out / "x", *files)
+    jobs = [dict(motion=str(f), bow=args.bow, reference=args.reference,
+                 audio=args.audio if args.audio else _sibling_audio(f),
+                 pitch_model=args.pitch_model, no_mujoco=args.no_mujoco, thresholds=thresholds)
+            for f in files]
+    workers = max(1, min(len(jobs), args.jobs or os.cpu_count() or 1))
+    if workers == 1:
+        results = [_check_one(j) for j in jobs]
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            results = list(pool.map(_check_one, jobs))
+    errors = [e for _, e in results if e is not None]
+    reports = [r for r, _ in results if r is not None]
+    for r in reports:
+        print(format_report(r))
+    if errors:
+        for e in errors:
+            print(f"elgar-phys: error: {e}", file=sys.stderr)
+        if not reports:
+            return 2
+    if args.json is not None and reports:
+        write_json(reports, args.json)
+    if args.plot is not None and reports:
+        if len(reports) == 1:
+            plot_report(reports[0], args.plot)
+        else:
+            args.plot.mkdir(exist_ok=True)
+            for r in reports:
+                plot_report(r, args.plot / (Path(r.name).stem + ".png"))
+    if len(reports) > 1:
+        passed = sum(r.passed for r in reports)
+        print(f"{passed}/{len(reports)} motions pass")
+    if errors:
+        return 2
+    return 0 if all(r.passed for r in reports) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="elgar-phys", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -120,6 +224,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("check", help="physics-checked evaluation of one or more motions",
+                       description="Exit 0: within thresholds; 1: not; 2: unusable input.")
+    p.add_argument("motions", type=Path, nargs="+", help="motion .npz files or folders")
+    p.add_argument("--bow", type=Path, default=None, help="bow direction from another file")
+    p.add_argument("--audio", type=Path, default=None,
+                   help="the recording (default: <motion>.wav beside it, else the motion's f0)")
+    p.add_argument("--reference", type=Path, default=None,
+                   help="reference motion for BF1 and BCS")
+    p.add_argument("--json", type=Path, default=None, help="write the full report here")
+    p.add_argument("--plot", type=Path, default=None,
+                   help="timeline PNG (a folder when checking several motions)")
+    p.add_argument("--thresholds", type=Path, default=None, help="JSON of Thresholds fields")
+    p.add_argument("--pitch-model", choices=("full", "tiny"), default="full",
+                   help="torchcrepe model for f0")
+    p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
+    p.add_argument("--no-mujoco", action="store_true",
+                   help="skip the MuJoCo replay (no chair check, no cross-check column)")
+    p.set_defaults(func=cmd_check)
     return parser
 
 

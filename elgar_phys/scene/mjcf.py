@@ -18,7 +18,7 @@ import numpy as np
 import trimesh
 
 from elgar_phys import skeleton
-from elgar_phys.bow import BowGeometry
+from elgar_phys.bow import BowGeometry, bow_segments
 from elgar_phys.cello import STRING_NAMES, CelloGeometry, body_convex_parts, cello_meshes
 
 BODY_BIT, CELLO_BIT, BOW_BIT, ROOM_BIT = 1, 2, 4, 8
@@ -27,12 +27,13 @@ BODY_PREFIX, CELLO_PREFIX, BOW_PREFIX = "body/", "cello/", "bow/"
 
 @dataclass(frozen=True)
 class ChairConfig:
-    # Measured under SPD-GEN's average body in its seated root placement: the lowest points of
-    # the pelvis and thigh capsules sit ~0.53 m above the floor, centred at x −0.09, y 0.62.
+    # Placed under SPD-GEN's average body in its seated root placement: the pelvis capsule's
+    # lowest point sits ~0.51 m above the floor and the thighs slope down toward the knees, so
+    # the seat top is just below and its front edge stops where the thighs leave it.
     seat_center: tuple[float, float] = (-0.09, 0.66)
-    seat_height: float = 0.53
-    seat_half: tuple[float, float] = (0.22, 0.21)
-    seat_thickness: float = 0.03
+    seat_height: float = 0.48
+    seat_half: tuple[float, float] = (0.22, 0.16)
+    seat_thickness: float = 0.04
 
 
 @dataclass(frozen=True)
@@ -214,9 +215,10 @@ def build_bow(worldbody: ET.Element, bow: BowGeometry) -> None:
     _sub(el, "geom", name=BOW_PREFIX + "hair", type="box", pos=_f(L / 2, 0, 0),
          size=_f(L / 2, bow.hair_width / 2, bow.hair_thickness / 2), material="hair",
          **{"class": "bow"})
+    stick = next(seg for seg in bow_segments(bow) if seg.name == "stick")
     _sub(el, "geom", name=BOW_PREFIX + "stick", type="capsule",
-         fromto=_f(-0.03, 0, bow.stick_offset_frog, L + 0.012, 0, bow.stick_offset_tip),
-         size=_fmt(bow.stick_radius_frog), material="stick", **{"class": "bow"})
+         fromto=_f(*stick.start, *stick.end), size=_fmt(stick.radius), material="stick",
+         **{"class": "bow"})
     hx, hy, hz = bow.frog_size
     _sub(el, "geom", name=BOW_PREFIX + "frog", type="box",
          pos=_f(0.0, 0, bow.stick_offset_frog / 2), size=_f(hx, hy, hz), material="ebony",

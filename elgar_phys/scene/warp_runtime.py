@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -29,8 +30,34 @@ def init_warp() -> None:
     wp.config.quiet = True  # Warp < 1.10
     if hasattr(wp.config, "log_level"):  # newer Warp gates the banner by log level instead
         wp.config.log_level = wp.LOG_WARNING
-    wp.init()
+    if _has_cuda_driver():
+        wp.init()
+    else:
+        with _native_stderr_silenced():  # its "no CUDA driver" notice is expected here
+            wp.init()
     _initialized = True
+
+
+def _has_cuda_driver() -> bool:
+    import ctypes.util
+
+    return ctypes.util.find_library("cuda") is not None or Path("/usr/lib/wsl/lib").exists()
+
+
+@contextlib.contextmanager
+def _native_stderr_silenced():
+    import sys
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
 
 
 def default_device() -> str:

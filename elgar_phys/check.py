@@ -1,0 +1,332 @@
+"""`check`: the physics-checked verdict on a cello performance motion.
+
+Two layers. `position_metrics` needs only positions (left fingertips, frog, tip, joints), so it
+applies equally to a motion file and to raw motion-capture keypoints. `check_motion` adds the
+physics: the motion is posed in the MuJoCo scene and its primitives are queried against the
+exact cello meshes, per pair class.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from elgar_phys import metrics
+from elgar_phys.cello import CelloGeometry, default_cello
+from elgar_phys.kinematics import BodyModel
+from elgar_phys.motion import Motion
+from elgar_phys.targets import PlayingTargets
+
+A_STRING = 3
+
+
+@dataclass
+class CheckConfig:
+    # A fingertip within this of a string's axis presses it (implied pitch; SPD-GEN's rule).
+    touch_threshold_m: float = 0.008
+    # The playing fingertip is in contact when within this of the played string's axis.
+    fingertip_contact_m: float = 0.003
+    # The bow is on the string nearest its hair line when closer than this...
+    bow_string_threshold_m: float = 0.012
+    # ...and in contact with it when closer than string radius + hair half-thickness + this.
+    bow_contact_tolerance_m: float = 0.0015
+    # Depths at or below this are touching, not penetrating (mesh and capsule tolerance).
+    penetration_tolerance_m: float = 0.0005
+    bow_change_tolerance_frames: int = 3
+    with_mujoco: bool = True
+
+
+@dataclass
+class Thresholds:
+    """What a motion must meet to pass (exit 0). Any field can be set from a JSON file."""
+
+    penetration_max_mm: float = 2.0
+    penetration_frame_ratio: float = 0.01
+    fcd_mm: float = 10.0
+    bsd_mm: float = 4.0
+    implied_pitch_accuracy: float = 0.85
+    string_agreement: float = 0.85
+    foot_float_mm: float = 30.0
+
+    @classmethod
+    def from_json(cls, path: str | Path) -> Thresholds:
+        try:
+            data = json.loads(Path(path).read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise ValueError(f"{path}: unreadable thresholds ({err})") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: thresholds must be a JSON object")
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"{path}: unknown thresholds {sorted(unknown)}; "
+                             f"known: {sorted(known)}")
+        bad = [k for k, v in data.items() if not isinstance(v, int | float)]
+        if bad:
+            raise ValueError(f"{path}: thresholds must be numbers: {bad}")
+        return cls(**{k: float(v) for k, v in data.items()})
+
+
+@dataclass
+class PerformancePositions:
+    """What the musical metrics need: positions per frame, metres, instrument frame."""
+
+    left_fingertips: np.ndarray  # (T, F, 3)
+    frog: np.ndarray | None  # (T, 3)
+    tip: np.ndarray | None  # (T, 3)
+    joints: np.ndarray | None = None  # (T, J, 3), for jerk
+    fps: float = 30.0
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.left_fingertips)
+
+    def slice(self, n: int) -> PerformancePositions:
+        cut = lambda a: None if a is None else a[:n]  # noqa: E731
+        return PerformancePositions(self.left_fingertips[:n], cut(self.frog), cut(self.tip),
+                                    cut(self.joints), self.fps)
+
+
+@dataclass
+class CheckReport:
+    name: str
+    num_frames: int
+    fps: float
+    summary: dict[str, float | int | str | None]
+    classes: dict[str, dict] = field(default_factory=dict)
+    series: dict[str, np.ndarray] = field(default_factory=dict)
+    failures: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures
+
+    def to_json(self) -> dict:
+        def clean(v):
+            if isinstance(v, np.ndarray):
+                return [clean(x) for x in v.tolist()]
+            if isinstance(v, list | tuple):
+                return [clean(x) for x in v]
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
+            if isinstance(v, float | np.floating):
+                return None if not np.isfinite(v) else round(float(v), 6)
+            if isinstance(v, np.integer):
+                return int(v)
+            return v
+
+        return clean({"name": self.name, "num_frames": self.num_frames, "fps": self.fps,
+                      "passed": self.passed, "failures": self.failures,
+                      "summary": self.summary, "classes": self.classes,
+                      "series": self.series})
+
+
+def _nanmean(x: np.ndarray) -> float:
+    x = np.asarray(x, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else float("nan")
+
+
+def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
+                     geom: CelloGeometry | None = None, config: CheckConfig | None = None,
+                     reference: PerformancePositions | None = None
+                     ) -> tuple[dict, dict[str, np.ndarray]]:
+    """Paper metrics and musical correctness from positions alone: (summary, per-frame series)."""
+    geom = geom or default_cello()
+    config = config or CheckConfig()
+    t = pos.num_frames
+    summary: dict[str, float | int | str | None] = {}
+    series: dict[str, np.ndarray] = {}
+    nut, bridge, open_hz = geom.nut, geom.bridge, geom.open_pitch_hz
+
+    bow_string = np.full(t, -1)
+    hair_dist = None
+    if pos.frog is not None and pos.tip is not None:
+        bow_string, hair_dist = metrics.bow_string(pos.frog, pos.tip, nut, bridge,
+                                                   config.bow_string_threshold_m)
+        series["bow_string"] = bow_string
+        series["bow_string_distance_mm"] = hair_dist.min(axis=1) * 1e3
+    stop_pitch, stop_string = metrics.implied_pitch(pos.left_fingertips, nut, bridge, open_hz,
+                                                    config.touch_threshold_m)
+    series["stop_string"] = stop_string
+    # With no finger down, the bowed string sounds open.
+    open_bowed = np.where(bow_string >= 0, open_hz[np.maximum(bow_string, 0)], np.nan)
+    implied = np.where(np.isfinite(stop_pitch), stop_pitch, open_bowed)
+    series["implied_pitch_hz"] = implied
+
+    if targets is not None:
+        n = min(t, targets.num_frames)
+        voiced = np.zeros(t, dtype=bool)
+        voiced[:n] = targets.voiced[:n]
+        f0 = np.zeros(t)
+        f0[:n] = targets.f0_hz[:n]
+        cand = np.full((t, 4, 3), np.nan)
+        cand[:n] = targets.candidates[:n]
+        mask = np.zeros((t, 4), dtype=bool)
+        mask[:n] = targets.mask[:n]
+        frac = np.full((t, 4), np.nan)
+        frac[:n] = targets.fractions[:n]
+        series["f0_hz"] = f0
+        summary["voiced_frames"] = int(voiced.sum())
+        summary["pitch_source"] = targets.source
+        fcd = metrics.fcd(pos.left_fingertips, cand, mask)
+        summary["fcd_mm"] = fcd.mean_mm
+        series["fcd_mm"] = fcd.per_frame_mm
+        series["target_string"] = fcd.chosen_string
+        if pos.frog is not None:
+            bsd = metrics.bsd(pos.frog, pos.tip, nut, bridge, fcd.chosen_string)
+            summary["bsd_mm"] = bsd.mean_mm
+            series["bsd_mm"] = bsd.per_frame_mm
+        summary["implied_pitch_accuracy"] = metrics.pitch_accuracy(implied, f0, voiced)
+        if pos.frog is not None:
+            played = metrics.played_pitch(pos.left_fingertips, bow_string, nut, bridge, open_hz,
+                                          config.touch_threshold_m)
+            series["played_pitch_hz"] = played
+            summary["played_pitch_accuracy"] = metrics.pitch_accuracy(played, f0, voiced)
+            summary["string_agreement"] = metrics.string_agreement(bow_string, stop_string,
+                                                                   voiced)
+        # Contact of the playing fingertip (stopped notes) and of the hair (all voiced notes).
+        s = np.maximum(fcd.chosen_string, 0)
+        rows = np.arange(t)
+        has = fcd.chosen_string >= 0
+        chosen_frac = np.where(has, frac[rows, s], np.nan)
+        stopped = has & (chosen_frac < 0.999)
+        tip_to_string = geom.distance_to_string(pos.left_fingertips)[rows, :, s].min(axis=1)
+        summary["fingertip_contact_ratio"] = metrics.contact_ratio(
+            tip_to_string, stopped, config.fingertip_contact_m)
+        if hair_dist is not None:
+            hair_half = 0.001
+            limit = np.asarray(geom.string_radius)[s] + hair_half + config.bow_contact_tolerance_m
+            summary["bow_contact_ratio"] = metrics.contact_ratio(
+                hair_dist[rows, s] - limit, has, 0.0)
+    if pos.joints is not None and t >= 4:
+        summary["jerk_m_s3"] = metrics.jerk(pos.joints, pos.fps)
+    if reference is not None and pos.frog is not None and reference.frog is not None:
+        n = min(t, reference.num_frames)
+        bridge_a = bridge[A_STRING]
+        pred = metrics.bow_changes(pos.frog[:n], bridge_a)
+        ref = metrics.bow_changes(reference.frog[:n], bridge_a)
+        bf = metrics.bf1(pred, ref, config.bow_change_tolerance_frames)
+        summary["bf1"] = bf.f1
+        summary["bcs"] = metrics.bcs(pos.frog[:n], reference.frog[:n], bridge_a, 0.75)
+    return summary, series
+
+
+def motion_positions(motion: Motion, body: BodyModel | None = None):
+    """FK of a motion: (PerformancePositions, FKResult) in float64."""
+    body = body or BodyModel.from_betas(motion.betas, dtype=torch.float64)
+    bow = None if motion.bow_dir is None else torch.as_tensor(motion.bow_dir)
+    with torch.no_grad():
+        fk = body(motion.rotation_matrices(), torch.as_tensor(motion.trans), bow)
+    tips = fk.fingertips.numpy()
+    pos = PerformancePositions(
+        left_fingertips=tips[:, :5], frog=None if bow is None else fk.frog.numpy(),
+        tip=None if fk.tip is None else fk.tip.numpy(), joints=fk.joints.numpy(), fps=motion.fps)
+    return pos, fk
+
+
+def _class_stats(depth: np.ndarray, tol: float) -> dict:
+    stats = metrics.penetration_stats(np.where(depth > tol, depth, 0.0), threshold_m=0.0)
+    return {k: v for k, v in stats.items() if k != "frames"}
+
+
+def check_motion(motion: Motion, targets: PlayingTargets | None = None,
+                 reference: Motion | None = None, config: CheckConfig | None = None,
+                 thresholds: Thresholds | None = None, geom: CelloGeometry | None = None,
+                 name: str = "motion") -> CheckReport:
+    """Replay + kernels + metrics for one motion; the report says what failed and where."""
+    from elgar_phys.scene.primitives import pose_primitives, primitive_layout
+    from elgar_phys.scene.queries import PAIR_CLASSES, penetration_by_class
+
+    config = config or CheckConfig()
+    thresholds = thresholds or Thresholds()
+    geom = geom or default_cello()
+    body = BodyModel.from_betas(motion.betas, dtype=torch.float64)
+    pos, fk = motion_positions(motion, body)
+    ref_pos = None if reference is None else motion_positions(reference)[0]
+    summary, series = position_metrics(pos, targets, geom, config, ref_pos)
+
+    layout = primitive_layout(body)
+    bow = None if motion.bow_dir is None else torch.as_tensor(motion.bow_dir)
+    with torch.no_grad():
+        posed = pose_primitives(fk, layout, bow, geom.axis_up)
+    played = series.get("bow_string", np.full(motion.num_frames, -1))
+    played = np.where(played >= 0, played, series.get("target_string", played))
+    depths = penetration_by_class(posed, layout, played, geom)
+    mj = None
+    if config.with_mujoco:
+        from elgar_phys.scene.pose import motion_qpos, scene_model
+        from elgar_phys.scene.replay import replay
+
+        model = scene_model(motion.betas)
+        mj = replay(model, motion_qpos(motion, model, body=body, cello=geom))
+    classes: dict[str, dict] = {}
+    tol = config.penetration_tolerance_m
+    for cls in PAIR_CLASSES:
+        if cls == "body-chair":
+            if mj is None:
+                continue
+            depth, worst = -mj.seat_distance, "pelvis/thighs"
+        elif cls in depths:
+            d = depths[cls]
+            depth = d.depth
+            worst = d.parts[int(d.part[int(np.argmax(depth))])]
+        else:
+            continue
+        stats = _class_stats(depth, tol)
+        stats["worst_part"] = worst
+        stats["worst_frame"] = int(np.argmax(depth))
+        if mj is not None and cls in mj.depth and cls != "body-chair":
+            stats["mujoco_max_mm"] = float(mj.depth[cls].max() * 1e3)
+        classes[cls] = stats
+        series[f"depth_mm/{cls}"] = np.maximum(depth, 0.0) * 1e3
+
+    feet = layout.capsules(groups=("foot",))
+    a = posed.capsule_a[:, feet].numpy()
+    b = posed.capsule_b[:, feet].numpy()
+    sole = np.concatenate([a, b], axis=1)
+    sole[..., 2] -= np.concatenate([layout.capsule_radius[feet]] * 2)
+    summary["foot_float_mm"] = metrics.foot_float(sole)
+    summary["foot_skate_m_s"] = metrics.foot_skate(sole, motion.fps)
+
+    report = CheckReport(name, motion.num_frames, motion.fps, summary, classes, series)
+    report.failures = verdict(report, thresholds)
+    return report
+
+
+def verdict(report: CheckReport, th: Thresholds) -> list[str]:
+    """Human-readable reasons the report fails its thresholds (empty = pass)."""
+    fails = []
+    for cls, s in report.classes.items():
+        if s["max_mm"] > th.penetration_max_mm:
+            runs = ", ".join(f"{a}-{b - 1}" for a, b in s["ranges"][:3])
+            fails.append(f"{cls}: penetration {s['max_mm']:.1f} mm > {th.penetration_max_mm:g} "
+                         f"mm ({s['worst_part']}, frames {runs})")
+        elif s["frame_ratio"] > th.penetration_frame_ratio:
+            fails.append(f"{cls}: penetrating in {100 * s['frame_ratio']:.1f} % of frames")
+    sm = report.summary
+
+    def low(key: str, limit: float, unit: str, fmt: str = ".1f") -> None:
+        v = sm.get(key)
+        if v is not None and np.isfinite(v) and v < limit:
+            fails.append(f"{key} {v:{fmt}}{unit} < {limit:g}{unit}")
+
+    def high(key: str, limit: float, unit: str) -> None:
+        v = sm.get(key)
+        if v is not None and np.isfinite(v) and v > limit:
+            fails.append(f"{key} {v:.1f} {unit} > {limit:g} {unit}")
+
+    high("fcd_mm", th.fcd_mm, "mm")
+    high("bsd_mm", th.bsd_mm, "mm")
+    high("foot_float_mm", th.foot_float_mm, "mm")
+    low("implied_pitch_accuracy", th.implied_pitch_accuracy, "", ".3f")
+    low("string_agreement", th.string_agreement, "", ".3f")
+    return fails
+
+
+def asdict_config(config: CheckConfig) -> dict:
+    return asdict(config)

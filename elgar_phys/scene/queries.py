@@ -1,0 +1,177 @@
+"""Penetration and clearance of a posed performance, per pair class, batched in warp launches.
+
+Each pair class is answered for all frames at once: capsules (and palm-box samples) of the body
+and the bow against the exact, concave cello meshes by signed distance; capsule–capsule and
+capsule–string clearances by segment–segment distance. Depths are metres, > 0 = penetration.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from elgar_phys.cello import CelloGeometry, cello_meshes, default_cello
+from elgar_phys.scene.primitives import PosedPrimitives, PrimitiveLayout
+
+# Pair classes of the report, in display order.
+PAIR_CLASSES: dict[str, str] = {
+    "hand-cello_body": "hands against the cello body, bridge and tailpiece",
+    "hand-fingerboard": "hands against the fingerboard, neck and scroll",
+    "bow-cello": "bow stick and hair against any part of the cello",
+    "bow-body": "bow against the performer (the right hand that holds it excepted)",
+    "body-cello": "legs, torso, arms and head against the cello",
+    "fingers-other_strings": "left fingers pressing into strings other than the played one",
+    "self": "forearms and hands against the torso",
+    "feet-floor": "feet below the floor",
+    "body-chair": "pelvis and thighs sinking into the seat",
+}
+
+BODY_PARTS = ("body", "bridge", "tailpiece", "endpin")
+NECK_PARTS = ("fingerboard", "neck", "scroll")
+CAPSULE_SAMPLES = 9
+
+
+@lru_cache(maxsize=2)
+def cello_sdfs(geom: CelloGeometry | None = None) -> dict[str, object]:
+    """Warp SDFs of the cello's part groups (built once per geometry)."""
+    from elgar_phys.scene.kernels import MeshSDF
+
+    meshes = cello_meshes(geom or default_cello())
+    return {
+        "body": MeshSDF.from_trimesh(*[meshes[k] for k in BODY_PARTS]),
+        "neck": MeshSDF.from_trimesh(*[meshes[k] for k in NECK_PARTS]),
+        "all": MeshSDF.from_trimesh(*meshes.values()),
+    }
+
+
+@dataclass
+class ClassDepth:
+    """Per-frame deepest penetration of a pair class and where it happened."""
+
+    depth: np.ndarray  # (T,) m, > 0 = penetration, may be negative (clearance)
+    part: np.ndarray  # (T,) index into `parts`: the primitive that is deepest
+    parts: tuple[str, ...]
+
+
+def _capsule_vs_sdf(sdf, a: np.ndarray, b: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """(T, K) penetration depth of K capsules in every frame, one launch."""
+    t, k = a.shape[:2]
+    res = sdf.capsule_signed_distance(a.reshape(-1, 3), b.reshape(-1, 3),
+                                      np.broadcast_to(r, (t, k)).reshape(-1),
+                                      samples=CAPSULE_SAMPLES)
+    return -np.asarray(res.distance, dtype=np.float64).reshape(t, k)
+
+
+def _points_vs_sdf(sdf, p: np.ndarray) -> np.ndarray:
+    t = p.shape[0]
+    res = sdf.signed_distance(p.reshape(-1, 3))
+    return -np.asarray(res.sdf, dtype=np.float64).reshape(t, -1)
+
+
+def _deepest(depths: list[np.ndarray], names: list[tuple[str, ...]]) -> ClassDepth:
+    d = np.concatenate(depths, axis=1)
+    parts = tuple(n for group in names for n in group)
+    return ClassDepth(d.max(axis=1), d.argmax(axis=1), parts)
+
+
+def _segment_pairs_depth(a0, a1, ra, b0, b1, rb) -> np.ndarray:
+    """(T, N, M) capsule–capsule penetration depth, all pairs per frame, one launch."""
+    from elgar_phys.scene.kernels import segment_distance
+
+    t, n = a0.shape[:2]
+    m = b0.shape[1]
+    rep = lambda x: np.repeat(x[:, :, None], m, 2).reshape(-1, 3)  # noqa: E731
+    til = lambda x: np.repeat(x[:, None], n, 1).reshape(-1, 3)  # noqa: E731
+    res = segment_distance(rep(a0), rep(a1), til(b0), til(b1))
+    dist = np.asarray(res.distance, dtype=np.float64).reshape(t, n, m)
+    return ra[None, :, None] + rb[None, None, :] - dist
+
+
+def penetration_by_class(posed: PosedPrimitives, layout: PrimitiveLayout,
+                         played_string: np.ndarray, geom: CelloGeometry | None = None
+                         ) -> dict[str, ClassDepth]:
+    """Deepest penetration per frame of every pair class but the chair (see `replay`)."""
+    geom = geom or default_cello()
+    sdfs = cello_sdfs(geom)
+    a = posed.capsule_a.detach().cpu().numpy()
+    b = posed.capsule_b.detach().cpu().numpy()
+    r = layout.capsule_radius
+    palms = posed.palm_points.detach().cpu().numpy()
+    t = a.shape[0]
+    names = layout.capsule_names
+    out: dict[str, ClassDepth] = {}
+
+    hand = layout.capsules(groups=("hand",))
+    palm_names = ("left_palm", "right_palm")
+    for cls, key in (("hand-cello_body", "body"), ("hand-fingerboard", "neck")):
+        caps = _capsule_vs_sdf(sdfs[key], a[:, hand], b[:, hand], r[hand])
+        palm = _points_vs_sdf(sdfs[key], palms.reshape(t, -1, 3)).reshape(t, 2, -1).max(2)
+        out[cls] = _deepest([caps, palm], [tuple(names[i] for i in hand), palm_names])
+
+    rest = layout.capsules(groups=("torso", "arm", "leg", "foot", "head"))
+    out["body-cello"] = _deepest(
+        [_capsule_vs_sdf(sdfs["all"], a[:, rest], b[:, rest], r[rest])],
+        [tuple(names[i] for i in rest)])
+
+    if posed.bow_a is not None:
+        ba = posed.bow_a.detach().cpu().numpy()
+        bb = posed.bow_b.detach().cpu().numpy()
+        br = layout.bow_radius
+        out["bow-cello"] = _deepest([_capsule_vs_sdf(sdfs["all"], ba, bb, br)],
+                                    [layout.bow_names])
+        holder = layout.capsules(exclude=("right_index", "right_middle", "right_ring",
+                                          "right_pinky", "right_thumb"))
+        pair = _segment_pairs_depth(ba, bb, br, a[:, holder], b[:, holder], r[holder])
+        flat = pair.reshape(t, -1)
+        combo = tuple(f"{bn}/{names[i]}" for bn in layout.bow_names for i in holder)
+        out["bow-body"] = ClassDepth(flat.max(1), flat.argmax(1), combo)
+
+    fingers = layout.capsules(groups=("hand",), side="left")
+    s0 = np.broadcast_to(geom.nut, (t, 4, 3))
+    s1 = np.broadcast_to(geom.bridge, (t, 4, 3))
+    pair = _segment_pairs_depth(a[:, fingers], b[:, fingers], r[fingers], s0, s1,
+                                np.asarray(geom.string_radius))
+    played = np.asarray(played_string)
+    other = np.ones((t, 4), dtype=bool)
+    has = played >= 0
+    other[np.flatnonzero(has), played[has]] = False
+    pair = np.where(other[:, None, :], pair, -np.inf)
+    flat = pair.reshape(t, -1)
+    combo = tuple(f"{names[i]}/{s}" for i in fingers for s in "CGDA")
+    out["fingers-other_strings"] = ClassDepth(flat.max(1), flat.argmax(1), combo)
+
+    arms = layout.capsules(groups=("hand",)).tolist() + [
+        i for i, n in enumerate(names) if n.endswith("_elbow")]
+    arms = np.asarray(arms)
+    torso = np.asarray([i for i, n in enumerate(names) if n in ("spine1", "spine2", "spine3",
+                                                                  "chest", "pelvis")])
+    pair = _segment_pairs_depth(a[:, arms], b[:, arms], r[arms], a[:, torso], b[:, torso],
+                                r[torso])
+    flat = pair.reshape(t, -1)
+    out["self"] = ClassDepth(flat.max(1), flat.argmax(1),
+                             tuple(f"{names[i]}/{names[j]}" for i in arms for j in torso))
+
+    feet = layout.capsules(groups=("foot",))
+    low = np.minimum(a[:, feet, 2], b[:, feet, 2]) - r[feet]
+    out["feet-floor"] = ClassDepth(-low.min(1), low.argmin(1), tuple(names[i] for i in feet))
+
+    return out
+
+
+def string_clearance(posed: PosedPrimitives, layout: PrimitiveLayout,
+                     geom: CelloGeometry | None = None) -> np.ndarray | None:
+    """(T, 4) distance from the bow hair line to each string's axis, m (None without a bow)."""
+    from elgar_phys.scene.kernels import segment_distance
+
+    if posed.bow_a is None:
+        return None
+    geom = geom or default_cello()
+    hair = layout.bow_names.index("hair")
+    a = posed.bow_a[:, hair].detach().cpu().numpy()
+    b = posed.bow_b[:, hair].detach().cpu().numpy()
+    t = a.shape[0]
+    res = segment_distance(np.repeat(a, 4, 0), np.repeat(b, 4, 0),
+                           np.tile(geom.nut, (t, 1)), np.tile(geom.bridge, (t, 1)))
+    return np.asarray(res.distance, dtype=np.float64).reshape(t, 4)

@@ -8,6 +8,7 @@ exact cello meshes, per pair class.
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -234,11 +235,30 @@ def _class_stats(depth: np.ndarray, tol: float) -> dict:
     return {k: v for k, v in stats.items() if k != "frames"}
 
 
+@contextlib.contextmanager
+def _torch_threads(n: int):
+    """The check's torch work is many tiny batched 3×3 ops: one thread beats a contended pool."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def check_motion(motion: Motion, targets: PlayingTargets | None = None,
                  reference: Motion | None = None, config: CheckConfig | None = None,
                  thresholds: Thresholds | None = None, geom: CelloGeometry | None = None,
                  name: str = "motion") -> CheckReport:
     """Replay + kernels + metrics for one motion; the report says what failed and where."""
+    with _torch_threads(1), torch.no_grad():
+        return _check_motion(motion, targets, reference, config, thresholds, geom, name)
+
+
+def _check_motion(motion: Motion, targets: PlayingTargets | None = None,
+                  reference: Motion | None = None, config: CheckConfig | None = None,
+                  thresholds: Thresholds | None = None, geom: CelloGeometry | None = None,
+                  name: str = "motion") -> CheckReport:
     from elgar_phys.scene.primitives import pose_primitives, primitive_layout
     from elgar_phys.scene.queries import PAIR_CLASSES, penetration_by_class
 
@@ -263,7 +283,7 @@ def check_motion(motion: Motion, targets: PlayingTargets | None = None,
         from elgar_phys.scene.replay import replay
 
         model = scene_model(motion.betas)
-        mj = replay(model, motion_qpos(motion, model, body=body, cello=geom))
+        mj = replay(model, motion_qpos(motion, model, body=body, cello=geom, fk=fk))
     classes: dict[str, dict] = {}
     tol = config.penetration_tolerance_m
     for cls in PAIR_CLASSES:

@@ -135,7 +135,10 @@ def _closest_on_meshes(
     best_sign = float(0.0)  # noqa: UP018 - Warp needs a typed, mutable loop variable
     best_val = float(max_dist)
     for m in range(mesh_ids.shape[0]):
-        q = wp.mesh_query_point_sign_winding_number(mesh_ids[m], p, max_dist, accuracy, 0.5)
+        if accuracy > 0.0:
+            q = wp.mesh_query_point_sign_winding_number(mesh_ids[m], p, max_dist, accuracy, 0.5)
+        else:  # angle-weighted normals: exact for watertight meshes and much cheaper
+            q = wp.mesh_query_point_sign_normal(mesh_ids[m], p, max_dist)
         if q.result:
             c = _closest_on_face(mesh_ids[m], q.face, p)
             val = q.sign * wp.length(p - c)
@@ -397,8 +400,10 @@ def _to_numpy(result: tuple) -> Any:
 class MeshSDF:
     """Signed distance to the union of one or more closed triangle meshes.
 
-    The sign comes from the generalised winding number, so concave shapes (e.g. a cello's C-bouts)
-    and slightly imperfect meshes are classified correctly. Queries farther than ``max_dist`` from
+    The sign comes from the generalised winding number (``winding_accuracy`` > 0), robust even
+    for slightly imperfect meshes, or, with ``winding_accuracy=None``, from angle-weighted face
+    normals: exact for watertight meshes (concave C-bouts included) and several times cheaper
+    near the surface. Queries farther than ``max_dist`` from
     every mesh report ``sdf = max_dist`` (outside), ``closest = point`` and a zero normal; keep
     ``max_dist`` above the meshes' half thickness so inside points are never truncated.
     """
@@ -408,13 +413,14 @@ class MeshSDF:
         parts: Iterable[tuple[np.ndarray, np.ndarray]],
         *,
         max_dist: float = 10.0,
-        winding_accuracy: float = 2.0,
+        winding_accuracy: float | None = 2.0,
         device: str | None = None,
     ) -> None:
         init_warp()
         self.device = wp.get_device(device or default_device())
         self.max_dist = float(max_dist)
-        self.winding_accuracy = float(winding_accuracy)
+        # A non-positive accuracy tells the kernels to sign by normals.
+        self.winding_accuracy = -1.0 if winding_accuracy is None else float(winding_accuracy)
         self._meshes: list[wp.Mesh] = []
         for vertices, faces in parts:
             v = _as_points(vertices, "vertices")
@@ -508,6 +514,30 @@ class MeshSDF:
         return _to_numpy(
             self.capsule_signed_distance_wp(a_wp, _vec3(b, "b", self.device), r_wp, samples)
         )
+
+
+    def capsule_clearance(
+        self, a: np.ndarray, b: np.ndarray, radius: np.ndarray | float, samples: int = 8
+    ) -> np.ndarray:
+        """(N,) capsule clearance like ``capsule_signed_distance(...).distance``, faster for
+        batches where most capsules are far from the mesh (a whole performance).
+
+        One query at each capsule's centre first: a capsule whose bounding sphere (half length
+        + radius) holds no surface and whose centre is outside cannot touch the mesh, and its
+        reported clearance is the lower bound ``sdf(centre) − bound``; only the rest are sampled.
+        Exact wherever the clearance is below zero or small; not differentiable (see ``_wp``).
+        """
+        a = _as_points(a, "a").astype(np.float64)
+        b = _as_points(b, "b").astype(np.float64)
+        r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(a),))
+        bound = 0.5 * np.linalg.norm(b - a, axis=1) + r
+        centre = np.asarray(self.signed_distance(0.5 * (a + b)).sdf, dtype=np.float64)
+        out = centre - bound
+        near = np.flatnonzero(centre <= bound)
+        if near.size:
+            res = self.capsule_signed_distance(a[near], b[near], r[near], samples)
+            out[near] = np.asarray(res.distance, dtype=np.float64)
+        return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ import torch
 from elgar_phys import skeleton
 from elgar_phys.bow import bow_frame
 from elgar_phys.cello import CelloGeometry, default_cello
-from elgar_phys.kinematics import BodyModel
+from elgar_phys.kinematics import BodyModel, FKResult
 from elgar_phys.motion import Motion
 from elgar_phys.rotations import matrix_to_quaternion
 from elgar_phys.scene.mjcf import BODY_PREFIX, BOW_PREFIX, SceneConfig, build_scene
@@ -65,15 +65,17 @@ class QposLayout:
 
 
 def motion_qpos(motion: Motion, model: mujoco.MjModel, body: BodyModel | None = None,
-                cello: CelloGeometry | None = None, smplx_model_dir: str | None = None
-                ) -> np.ndarray:
-    """(T, nq) qpos for every frame of `motion`."""
+                cello: CelloGeometry | None = None, smplx_model_dir: str | None = None,
+                fk: FKResult | None = None) -> np.ndarray:
+    """(T, nq) qpos for every frame of `motion` (`fk`: its FK, if already computed)."""
     layout = QposLayout.of(model)
     body = body or BodyModel.from_betas(motion.betas, smplx_model_dir, dtype=torch.float64)
     cello = cello or default_cello()
     rot = motion.rotation_matrices(torch.float64)
     trans = torch.as_tensor(motion.trans, dtype=torch.float64)
-    fk = body(rot, trans)
+    if fk is None:
+        with torch.no_grad():
+            fk = body(rot, trans)
     quats = matrix_to_quaternion(rot).numpy()  # (T, 55, 4) wxyz
     t = motion.num_frames
     qpos = np.zeros((t, layout.nq))
@@ -102,8 +104,7 @@ class ScenePoser:
 
     def set_qpos(self, qpos: np.ndarray, collide: bool = False) -> mujoco.MjData:
         self.data.qpos[:] = qpos
-        if collide:
-            mujoco.mj_forward(self.model, self.data)
-        else:
-            mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_kinematics(self.model, self.data)
+        if collide:  # contacts only: no dynamics, no constraint solve
+            mujoco.mj_collision(self.model, self.data)
         return self.data

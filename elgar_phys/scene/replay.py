@@ -63,20 +63,30 @@ def replay(model: mujoco.MjModel, qpos: np.ndarray, seat_distmax: float = 0.2) -
     poser = ScenePoser(model)
     names = [model.geom(i).name for i in range(model.ngeom)]
     owner = [_geom_class(n) for n in names]
+    classes = sorted(set(_PAIR_TO_CLASS.values()))
+    # (ngeom, ngeom) → class index (−1: not a pair class), so contacts sort without Python loops.
+    pair_class = np.full((model.ngeom, model.ngeom), -1, dtype=np.int64)
+    for i, oi in enumerate(owner):
+        for j, oj in enumerate(owner):
+            cls = _PAIR_TO_CLASS.get(frozenset((oi, oj)))
+            if cls is not None:
+                pair_class[i, j] = classes.index(cls)
     seat = model.geom(SEAT_GEOM).id
     seated = [model.geom(BODY_PREFIX + n).id for n in SEATED_CAPSULES]
     t = qpos.shape[0]
-    classes = sorted(set(_PAIR_TO_CLASS.values()))
-    depth = {c: np.zeros(t) for c in classes}
+    depth = np.zeros((t, len(classes)))
     seat_d = np.zeros(t)
     count = np.zeros(t, dtype=np.int64)
     for f in range(t):
         data = poser.set_qpos(qpos[f], collide=True)
-        count[f] = data.ncon
-        for c in data.contact[: data.ncon]:
-            cls = _PAIR_TO_CLASS.get(frozenset((owner[c.geom1], owner[c.geom2])))
-            if cls is not None and -c.dist > depth[cls][f]:
-                depth[cls][f] = -c.dist
+        n = data.ncon
+        count[f] = n
+        if n:
+            geoms = data.contact.geom[:n]
+            cls = pair_class[geoms[:, 0], geoms[:, 1]]
+            keep = cls >= 0
+            np.maximum.at(depth[f], cls[keep], -data.contact.dist[:n][keep])
         seat_d[f] = min(mujoco.mj_geomDistance(model, data, seat, g, seat_distmax, None)
                         for g in seated)
+    depth = {c: depth[:, k] for k, c in enumerate(classes)}
     return ReplayResult(depth, seat_d, count)

@@ -349,3 +349,47 @@ def test_torch_float32_and_no_grad(sdf: MeshSDF) -> None:
         quiet = sdf_torch(sdf, pts)
     assert quiet.shape == (4, 5) and not quiet.requires_grad
     np.testing.assert_allclose(quiet.numpy().ravel(), sdf.signed_distance(pts.reshape(-1, 3)).sdf)
+
+
+# ------------------------------------------------------------------------------------------
+# The check's fast paths: normal-signed SDF, bounded reach, culled capsules
+# ------------------------------------------------------------------------------------------
+
+
+def test_normal_sign_matches_brute_force_on_concave_mesh(mesh: trimesh.Trimesh) -> None:
+    fast = MeshSDF.from_trimesh(mesh, max_dist=0.5, winding_accuracy=None)
+    groups = _query_points(np.random.default_rng(7))
+    pts = np.concatenate(list(groups.values()))
+    ref, _ = _reference_sdf(mesh, pts)
+    np.testing.assert_allclose(fast.signed_distance(pts).sdf, np.minimum(ref, 0.5), atol=TOL)
+
+
+def test_capsule_clearance_equals_full_sampling_where_it_matters(
+    mesh: trimesh.Trimesh, sdf: MeshSDF
+) -> None:
+    rng = np.random.default_rng(8)
+    n = 400
+    a = _box(rng, n, [-0.4, -0.6, -0.2], [0.4, 0.6, 0.3])
+    b = a + rng.normal(size=(n, 3)) * 0.05
+    r = rng.uniform(0.005, 0.03, size=n)
+    full = sdf.capsule_signed_distance(a, b, r, samples=9).distance
+    culled = sdf.capsule_clearance(a, b, r, samples=9)
+    # Exact where the capsule touches or penetrates; elsewhere a positive lower bound.
+    touching = full <= 0.0
+    assert touching.sum() > 30 and (~touching).sum() > 30
+    np.testing.assert_allclose(culled[touching], full[touching], atol=TOL)
+    assert (culled[~touching] > 0).all() and (culled[~touching] <= full[~touching] + TOL).all()
+
+
+def test_cello_parts_are_thinner_than_the_sdf_reach() -> None:
+    """Interior points must lie within the bounded query radius, or their sign is lost."""
+    from elgar_phys.cello import cello_meshes
+    from elgar_phys.scene.queries import SDF_REACH_M
+
+    rng = np.random.default_rng(9)
+    for name, part in cello_meshes().items():
+        exact = MeshSDF.from_trimesh(part)  # unbounded reach, winding-number sign
+        lo, hi = part.bounds
+        d = exact.signed_distance(rng.uniform(lo, hi, size=(20000, 3))).sdf
+        assert (d < 0).any(), name
+        assert -d.min() < SDF_REACH_M, (name, -d.min())

@@ -525,7 +525,8 @@ class MeshSDF:
         One query at each capsule's centre first: a capsule whose bounding sphere (half length
         + radius) holds no surface and whose centre is outside cannot touch the mesh, and its
         reported clearance is the lower bound ``sdf(centre) − bound``; only the rest are sampled.
-        Exact wherever the clearance is below zero or small; not differentiable (see ``_wp``).
+        Exact wherever the capsule touches or penetrates; elsewhere a positive lower bound. Not
+        differentiable (use ``capsule_signed_distance_wp`` on a tape).
         """
         a = _as_points(a, "a").astype(np.float64)
         b = _as_points(b, "b").astype(np.float64)

@@ -4,19 +4,25 @@ Everything downstream (contact targets, the FCD/BSD metrics, implied-pitch check
 motion frame, so the track is sampled at exactly `fps` with frame t centred at t / fps seconds.
 CREPE (torchcrepe, with the weights that ship inside the package) is the default estimator;
 librosa's pYIN is the fallback when torchcrepe is not installed. Tracks are cached by the audio
-file's hash and the configuration, since CREPE-full is slow on a CPU.
+file's hash, the configuration and the decoded span, since CREPE-full is slow on a CPU. Decoding
+streams and can stop after a given span, so a long recording costs memory and time for the part
+that is used only.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import os
+import re
 import subprocess
 import sys
+import tempfile
 import types
 import warnings
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from fractions import Fraction
 from functools import lru_cache
@@ -41,22 +47,25 @@ class AudioError(ValueError):
 # ---------------------------------------------------------------------------------------------
 # Decoding
 
+DECODE_BLOCK = 1 << 16  # frames per libsndfile read: bounds the multichannel buffer
+SANE_RATES = (1000, 1_000_000)  # Hz; a header outside this is corrupt (and the filter huge)
+COUNT_SR = 8000  # Hz; rate at which ffmpeg decodes when only counting samples
 
-def load_audio(path: str | os.PathLike, sr: int = PITCH_SR) -> tuple[np.ndarray, int]:
-    """Decode `path` to mono float32 samples at `sr` Hz.
+
+def load_audio(path: str | os.PathLike, sr: int = PITCH_SR,
+               max_seconds: float | None = None) -> tuple[np.ndarray, int]:
+    """Decode the first `max_seconds` (all if None) of `path` to mono float32 at `sr` Hz.
 
     libsndfile (soundfile) reads wav/flac/ogg/mp3; anything else goes through the ffmpeg binary
-    that imageio-ffmpeg ships, so one call covers the formats people actually send.
+    that imageio-ffmpeg ships, so one call covers the formats people actually send. Decoding
+    streams, so memory follows `max_seconds`, not the length of the file.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise AudioError(f"audio file not found: {path}")
-    if path.stat().st_size == 0:
-        raise AudioError(f"audio file is empty: {path}")
+    path = _audio_file(path)
+    _check_max_seconds(max_seconds)
     try:
-        samples, native_sr = _read_soundfile(path)
-    except Exception:  # libsndfile cannot read it: let ffmpeg try before giving up.
-        samples, native_sr = _read_ffmpeg(path, sr)
+        samples, native_sr = _read_soundfile(path, max_seconds)
+    except _Undecodable as err:  # libsndfile cannot read it: let ffmpeg try before giving up.
+        samples, native_sr = _read_ffmpeg(path, sr, max_seconds, str(err))
     if samples.size == 0:
         raise AudioError(f"audio file holds no samples: {path}")
     if not np.all(np.isfinite(samples)):
@@ -64,27 +73,179 @@ def load_audio(path: str | os.PathLike, sr: int = PITCH_SR) -> tuple[np.ndarray,
     return resample(samples, native_sr, sr), sr
 
 
-def _read_soundfile(path: Path) -> tuple[np.ndarray, int]:
+def audio_duration_s(path: str | os.PathLike) -> float:
+    """Length of the recording in seconds, from the header where libsndfile reads the format.
+
+    Otherwise ffmpeg's container duration or, where that is missing or only estimated from the
+    bit rate, a count of the decoded samples (streamed, so in constant memory).
+    """
+    path = _audio_file(path)
+    try:
+        return _soundfile_duration_s(path)
+    except _Undecodable as err:
+        exe = _ffmpeg_exe(path, str(err))
+        header = _ffmpeg_header_duration_s(exe, path)
+        return header if header is not None else _ffmpeg_decoded_duration_s(exe, path)
+
+
+class _Undecodable(Exception):
+    """libsndfile cannot read the file; the message is its reason."""
+
+
+def _audio_file(path: str | os.PathLike) -> Path:
+    path = Path(path)
+    if not path.is_file():
+        raise AudioError(f"audio file not found: {path}")
+    if path.stat().st_size == 0:
+        raise AudioError(f"audio file is empty: {path}")
+    return path
+
+
+def _check_max_seconds(max_seconds: float | None) -> None:
+    if max_seconds is not None and not (max_seconds > 0 and math.isfinite(max_seconds)):
+        raise ValueError(f"max_seconds must be positive and finite, not {max_seconds!r}")
+
+
+def _undecodable(path: Path, reason: str) -> AudioError:
+    return AudioError(f"cannot decode audio file: {path}: unsupported format or corrupt data "
+                      f"({reason})")
+
+
+def _check_rate(native_sr: float, path: Path) -> None:
+    if not SANE_RATES[0] <= native_sr <= SANE_RATES[1]:
+        raise _undecodable(path, f"implausible sample rate {native_sr:g} Hz in the header")
+
+
+@contextlib.contextmanager
+def _native_stderr_muted() -> Iterator[None]:
+    """Silence file descriptor 2 while libsndfile runs.
+
+    Its mpg123 decoder prints "Note: Illegal Audio-MPEG-Header ..." lines straight to fd 2 when
+    handed data that is not mp3, which would break the CLI's one-line error. The redirect is
+    process-wide, so it wraps the native calls only.
+    """
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # no fd 2 to mute
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _soundfile_duration_s(path: Path) -> float:
     import soundfile as sf
 
-    data, native_sr = sf.read(str(path), dtype="float32", always_2d=True)
-    return data.mean(axis=1, dtype=np.float32), int(native_sr)
+    try:
+        with _native_stderr_muted():
+            info = sf.info(str(path))
+    except Exception as exc:
+        raise _Undecodable(_soundfile_reason(exc)) from exc
+    _check_rate(info.samplerate, path)
+    return info.frames / info.samplerate
 
 
-def _read_ffmpeg(path: Path, sr: int) -> tuple[np.ndarray, int]:
-    """Decode with ffmpeg straight to mono float32 at `sr` (ffmpeg does mix and resample)."""
+def _read_soundfile(path: Path, max_seconds: float | None) -> tuple[np.ndarray, int]:
+    """Read block by block, mixing each to mono, so only the mono samples are ever whole."""
+    import soundfile as sf
+
+    try:
+        with _native_stderr_muted(), sf.SoundFile(str(path)) as fh:
+            native_sr = int(fh.samplerate)
+            limit = None if max_seconds is None else math.ceil(max_seconds * native_sr)
+            sane = SANE_RATES[0] <= native_sr <= SANE_RATES[1]
+            samples = _read_blocks(fh, limit) if sane else None
+    except Exception as exc:
+        raise _Undecodable(_soundfile_reason(exc)) from exc
+    _check_rate(native_sr, path)
+    return samples, native_sr
+
+
+def _read_blocks(fh, limit: int | None) -> np.ndarray:
+    """Mono float32 of the first `limit` frames (all if None) of an open SoundFile."""
+    parts = []
+    remaining = math.inf if limit is None else limit
+    while remaining > 0:
+        block = fh.read(int(min(DECODE_BLOCK, remaining)), dtype="float32", always_2d=True)
+        if not len(block):
+            break
+        parts.append(block.mean(axis=1, dtype=np.float32))
+        remaining -= len(block)
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=np.float32)
+
+
+def _soundfile_reason(exc: Exception) -> str:
+    """libsndfile's reason without its "Error opening '<path>': " preamble."""
+    return re.sub(r"^Error opening .*?: ", "", str(exc)).strip() or type(exc).__name__
+
+
+def _ffmpeg_exe(path: Path, reason: str) -> str:
     try:
         import imageio_ffmpeg
 
-        exe = imageio_ffmpeg.get_ffmpeg_exe()
+        return imageio_ffmpeg.get_ffmpeg_exe()
     except Exception as exc:
-        raise AudioError(f"cannot decode audio file (no ffmpeg available): {path}") from exc
-    cmd = [exe, "-nostdin", "-v", "error", "-i", str(path), "-vn", "-f", "f32le",
-           "-acodec", "pcm_f32le", "-ac", "1", "-ar", str(sr), "-"]
-    proc = subprocess.run(cmd, capture_output=True, check=False)
+        raise _undecodable(path, f"{reason}; no ffmpeg available to try") from exc
+
+
+def _ffmpeg_decode_cmd(exe: str, path: Path, sr: int, codec: str) -> list[str]:
+    return [exe, "-nostdin", "-v", "error", "-i", str(path), "-vn", "-f", codec[4:],
+            "-acodec", codec, "-ac", "1", "-ar", str(sr)]
+
+
+def _read_ffmpeg(path: Path, sr: int, max_seconds: float | None,
+                 reason: str) -> tuple[np.ndarray, int]:
+    """Decode with ffmpeg straight to mono float32 at `sr` (ffmpeg mixes and resamples).
+
+    `-t` stops ffmpeg after `max_seconds`, so the pipe never holds more than that.
+    """
+    cmd = _ffmpeg_decode_cmd(_ffmpeg_exe(path, reason), path, sr, "pcm_f32le")
+    if max_seconds is not None:
+        cmd += ["-t", f"{max_seconds:.6f}"]
+    proc = subprocess.run([*cmd, "-"], capture_output=True, check=False)
     if proc.returncode != 0:
-        raise AudioError(f"cannot decode audio file: {path}")
+        raise _undecodable(path, _ffmpeg_reason(proc.stderr))
     return np.frombuffer(proc.stdout, dtype="<f4").astype(np.float32), sr
+
+
+def _ffmpeg_header_duration_s(exe: str, path: Path) -> float | None:
+    """The container's `Duration:` line, or None where absent or a bit-rate estimate."""
+    proc = subprocess.run([exe, "-hide_banner", "-nostdin", "-i", str(path)],
+                          capture_output=True, check=False)
+    text = proc.stderr.decode("utf-8", "replace")
+    found = re.search(r"Duration:\s*(\d+):(\d\d):(\d\d(?:\.\d+)?)", text)
+    if found is None or "Estimating duration from bitrate" in text:
+        return None
+    hours, minutes, seconds = found.groups()
+    return 3600 * int(hours) + 60 * int(minutes) + float(seconds)
+
+
+def _ffmpeg_decoded_duration_s(exe: str, path: Path) -> float:
+    """Count decoded samples through a pipe, never holding more than one chunk."""
+    cmd = [*_ffmpeg_decode_cmd(exe, path, COUNT_SR, "pcm_s16le"), "-"]
+    with tempfile.TemporaryFile() as err, \
+            subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err) as proc:
+        count = sum(len(chunk) for chunk in iter(lambda: proc.stdout.read(1 << 20), b""))
+        if proc.wait() != 0:
+            err.seek(0)
+            raise _undecodable(path, _ffmpeg_reason(err.read()))
+    return count / 2 / COUNT_SR
+
+
+def _ffmpeg_reason(stderr: bytes) -> str:
+    """ffmpeg's first informative error line, without its `[demuxer @ 0x...]` prefixes."""
+    for line in stderr.decode("utf-8", "replace").splitlines():
+        line = re.sub(r"^(\[[^\]]*\]\s*)+(Error opening input:\s*)?", "", line).strip()
+        if re.search(r"[A-Za-z]{3}", line):
+            return line.rstrip(".")[:160]
+    return "ffmpeg could not read it"
 
 
 def resample(samples: np.ndarray, sr_in: float, sr_out: float) -> np.ndarray:
@@ -103,9 +264,12 @@ def audio_sha256(path: str | os.PathLike) -> str:
     if not path.is_file():
         raise AudioError(f"audio file not found: {path}")
     digest = hashlib.sha256()
-    with path.open("rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
+    try:
+        with path.open("rb") as fh:  # in 1 MiB chunks: a long recording is never held whole
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(chunk)
+    except OSError as err:
+        raise AudioError(f"cannot read audio file: {path} ({err.strerror or err})") from err
     return digest.hexdigest()
 
 
@@ -158,6 +322,7 @@ class PitchTrack:
     voiced: np.ndarray  # (T,) bool
     fps: float
     method: str = ""  # the estimator that produced it ("crepe-full", "crepe-tiny", "pyin")
+    audio_sha256: str | None = None  # of the file it was tracked from, so callers hash once
 
     @property
     def times(self) -> np.ndarray:
@@ -396,7 +561,8 @@ def cache_root() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "elgar-phys"
 
 
-def _cache_key(audio_hash: str, config: PitchConfig, method: str) -> str:
+def _cache_key(audio_hash: str, config: PitchConfig, method: str,
+               max_seconds: float | None = None) -> str:
     """Hash of everything that changes the track (batch size and device do not)."""
     fields = asdict(config)
     fields.pop("batch_size")
@@ -405,25 +571,33 @@ def _cache_key(audio_hash: str, config: PitchConfig, method: str) -> str:
     if method == "pyin":
         fields.pop("model")
         fields.pop("decoder")
-    blob = json.dumps({"v": CACHE_VERSION, "audio": audio_hash, "config": fields},
-                      sort_keys=True)
+    span = None if max_seconds is None else round(float(max_seconds), 6)
+    blob = json.dumps({"v": CACHE_VERSION, "audio": audio_hash, "config": fields,
+                       "max_seconds": span}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
 def pitch_track(path: str | os.PathLike, config: PitchConfig | None = None,
-                cache_dir: str | os.PathLike | None = None, use_cache: bool = True) -> PitchTrack:
-    """f0 track of an audio file, computed once per (file contents, config) and cached as npz."""
+                cache_dir: str | os.PathLike | None = None, use_cache: bool = True,
+                max_seconds: float | None = None) -> PitchTrack:
+    """f0 track of the first `max_seconds` of an audio file (all if None).
+
+    Computed once per (file contents, config, max_seconds) and cached as npz. Only that span is
+    decoded, so checking a short motion against a long recording stays cheap.
+    """
     config = config or PitchConfig()
+    _check_max_seconds(max_seconds)
     audio_hash = audio_sha256(path)
     method = resolve_method(config)
     folder = Path(cache_dir) if cache_dir is not None else cache_root() / "f0"
-    file = folder / f"{_cache_key(audio_hash, config, method)[:32]}.npz"
+    file = folder / f"{_cache_key(audio_hash, config, method, max_seconds)[:32]}.npz"
     if use_cache:
         cached = _read_cached(file, audio_hash)
         if cached is not None:
             return cached
-    samples, sr = load_audio(path, PITCH_SR)
+    samples, sr = load_audio(path, PITCH_SR, max_seconds)
     track = estimate_f0(samples, sr, config)
+    track.audio_sha256 = audio_hash
     if use_cache:
         _write_cached(file, track, audio_hash)
     return track
@@ -436,7 +610,7 @@ def _read_cached(file: Path, audio_hash: str) -> PitchTrack | None:
             if str(data["audio_sha256"]) != audio_hash:
                 return None
             return PitchTrack(data["f0_hz"], data["confidence"], data["voiced"].astype(bool),
-                              float(data["fps"]), str(data["method"]))
+                              float(data["fps"]), str(data["method"]), audio_hash)
     except (OSError, KeyError, ValueError):
         return None
 

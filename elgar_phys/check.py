@@ -100,6 +100,8 @@ class CheckReport:
     summary: dict[str, float | int | str | None]
     classes: dict[str, dict] = field(default_factory=dict)
     series: dict[str, np.ndarray] = field(default_factory=dict)
+    # Musical faults as frame runs [start, stop): pitch_error, string_mismatch, bow_off_string.
+    events: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
     failures: list[str] = field(default_factory=list)
 
     @property
@@ -123,7 +125,7 @@ class CheckReport:
         return clean({"name": self.name, "num_frames": self.num_frames, "fps": self.fps,
                       "passed": self.passed, "failures": self.failures,
                       "summary": self.summary, "classes": self.classes,
-                      "series": self.series})
+                      "events": self.events, "series": self.series})
 
 
 def _nanmean(x: np.ndarray) -> float:
@@ -183,6 +185,8 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
             summary["bsd_mm"] = bsd.mean_mm
             series["bsd_mm"] = bsd.per_frame_mm
         summary["implied_pitch_accuracy"] = metrics.pitch_accuracy(implied, f0, voiced)
+        off = np.abs(np.nan_to_num(metrics.cents(implied, f0), nan=np.inf)) > 50.0
+        series["pitch_error"] = voiced & off
         if pos.frog is not None:
             played = metrics.played_pitch(pos.left_fingertips, bow_string, nut, bridge, open_hz,
                                           config.touch_threshold_m)
@@ -190,6 +194,8 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
             summary["played_pitch_accuracy"] = metrics.pitch_accuracy(played, f0, voiced)
             summary["string_agreement"] = metrics.string_agreement(bow_string, stop_string,
                                                                    voiced)
+            series["string_mismatch"] = (voiced & (bow_string >= 0) & (stop_string >= 0)
+                                         & (bow_string != stop_string))
         # Contact of the playing fingertip (stopped notes) and of the hair (all voiced notes).
         s = np.maximum(fcd.chosen_string, 0)
         rows = np.arange(t)
@@ -204,6 +210,7 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
             limit = np.asarray(geom.string_radius)[s] + hair_half + config.bow_contact_tolerance_m
             summary["bow_contact_ratio"] = metrics.contact_ratio(
                 hair_dist[rows, s] - limit, has, 0.0)
+            series["bow_off_string"] = has & (hair_dist[rows, s] > limit)
     if pos.joints is not None and t >= 4:
         summary["jerk_m_s3"] = metrics.jerk(pos.joints, pos.fps)
     if reference is not None and pos.frog is not None and reference.frog is not None:
@@ -313,7 +320,9 @@ def _check_motion(motion: Motion, targets: PlayingTargets | None = None,
     summary["foot_float_mm"] = metrics.foot_float(sole)
     summary["foot_skate_m_s"] = metrics.foot_skate(sole, motion.fps)
 
-    report = CheckReport(name, motion.num_frames, motion.fps, summary, classes, series)
+    events = {k: metrics.frame_runs(np.asarray(series.pop(k)))
+              for k in ("pitch_error", "string_mismatch", "bow_off_string") if k in series}
+    report = CheckReport(name, motion.num_frames, motion.fps, summary, classes, series, events)
     report.failures = verdict(report, thresholds)
     return report
 
@@ -345,6 +354,13 @@ def verdict(report: CheckReport, th: Thresholds) -> list[str]:
     high("foot_float_mm", th.foot_float_mm, "mm")
     low("implied_pitch_accuracy", th.implied_pitch_accuracy, "", ".3f")
     low("string_agreement", th.string_agreement, "", ".3f")
+    for key, event in (("implied_pitch_accuracy", "pitch_error"),
+                       ("string_agreement", "string_mismatch")):
+        runs = report.events.get(event, [])
+        for i, f in enumerate(fails):
+            if f.startswith(key) and runs:
+                fails[i] = f + " (frames " + ", ".join(f"{a}-{b - 1}" for a, b in runs[:3]) + (
+                    ", …)" if len(runs) > 3 else ")")
     return fails
 
 

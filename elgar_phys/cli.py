@@ -117,7 +117,7 @@ def _check_one(job: dict):
     """Check one file (runs in a worker process); returns (report | None, error | None)."""
     from elgar_phys.audio import AudioError, PitchConfig
     from elgar_phys.check import CheckConfig, check_motion
-    from elgar_phys.targets import targets_from_audio, targets_from_f0
+    from elgar_phys.targets import overlap_warning, targets_from_audio, targets_from_f0
 
     try:
         motion = load_motion(job["motion"], bow=job["bow"])
@@ -126,6 +126,9 @@ def _check_one(job: dict):
         if job["audio"] is not None:
             targets = targets_from_audio(job["audio"], motion.num_frames, motion.fps,
                                          pitch_config=PitchConfig(model=job["pitch_model"]))
+            warning = overlap_warning(job["audio"], job["motion"], targets, motion.fps)
+            if warning:
+                print(warning, file=sys.stderr)
         elif motion.f0 is not None:
             targets = targets_from_f0(motion.f0)
         config = CheckConfig(with_mujoco=not job["no_mujoco"])

@@ -54,6 +54,12 @@ def format_report(report: CheckReport) -> str:
         worst = f"{s['worst_part']} @ {s['worst_frame']}" if s["max_mm"] > 0 else ""
         lines.append(f"  {cls:<26} {s['max_mm']:7.1f}mm {s['mean_mm']:7.1f}mm "
                      f"{s['frame_ratio']:7.1%}  {mj:>8}  {worst}")
+    for event, runs in report.events.items():
+        if runs:
+            frames = sum(b - a for a, b in runs)
+            first = ", ".join(f"{a}-{b - 1}" for a, b in runs[:4]) + (", …" if len(runs) > 4
+                                                                      else "")
+            lines.append(f"  {event:<26} {frames:5d} frames in {len(runs)} runs: {first}")
     lines.append("  verdict: " + ("PASS" if report.passed else "FAIL"))
     lines += [f"    - {f}" for f in report.failures]
     return "\n".join(lines)

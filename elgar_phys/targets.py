@@ -9,6 +9,10 @@ import numpy as np
 
 from elgar_phys.cello import CelloGeometry, default_cello
 
+# Decoded past the motion's end so the analysis windows of its last frames (and the Viterbi path
+# through them) see the recording rather than the zero padding at a cut.
+AUDIO_MARGIN_S = 1.0
+
 
 @dataclass
 class PlayingTargets:
@@ -19,20 +23,27 @@ class PlayingTargets:
     mask: np.ndarray  # (T, 4) bool
     source: str  # "audio:<method>" or "motion f0"
     audio_sha256: str | None = None
+    audio_duration_s: float | None = None  # the recording's own length (None without audio)
 
     @property
     def num_frames(self) -> int:
         return len(self.f0_hz)
 
 
-def _resample_to(values: np.ndarray, src_fps: float, dst_fps: float, n: int) -> np.ndarray:
-    """Nearest-frame resampling of a per-frame series onto `n` frames at `dst_fps`."""
-    idx = np.clip(np.round(np.arange(n) * src_fps / dst_fps).astype(int), 0, len(values) - 1)
-    out = values[idx]
-    if n * src_fps / dst_fps > len(values) + 1:  # past the end of the audio: silence
-        out = out.copy()
-        out[np.arange(n) * src_fps / dst_fps >= len(values)] = 0
-    return out
+def _align_track(track, fps: float, n: int, audio_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(f0, voiced) of a pitch track on `n` frames at `fps`, by nearest frame.
+
+    Frames past the recording's end (or past what was tracked) are unvoiced, so a short
+    recording leaves the rest of the motion without pitch targets instead of repeating the
+    last note.
+    """
+    times = np.arange(n) / fps
+    idx = np.round(times * track.fps).astype(np.int64)
+    inside = (idx < len(track)) & (times < audio_s)
+    idx = np.minimum(idx, len(track) - 1)
+    f0 = np.asarray(track.f0_hz, dtype=np.float64)[idx]
+    voiced = np.asarray(track.voiced, dtype=bool)[idx]
+    return np.where(inside, f0, 0.0), voiced & inside
 
 
 def targets_from_f0(f0_hz: np.ndarray, voiced: np.ndarray | None = None,
@@ -47,12 +58,34 @@ def targets_from_f0(f0_hz: np.ndarray, voiced: np.ndarray | None = None,
 
 def targets_from_audio(path: str | Path, num_frames: int, fps: float,
                        geom: CelloGeometry | None = None, pitch_config=None) -> PlayingTargets:
-    """f0 of the recording (cached by audio hash), aligned to the motion's frames."""
-    from elgar_phys.audio import PitchConfig, audio_sha256, pitch_track
+    """f0 of the recording (cached by audio hash) on exactly the motion's `num_frames` frames.
 
+    Only the motion's duration (plus a margin) is decoded, so a long recording costs memory and
+    time for the overlap only. `audio_duration_s` on the result lets the caller warn when the
+    recording and the motion differ in length.
+    """
+    from elgar_phys.audio import PitchConfig, audio_duration_s, pitch_track
+
+    if num_frames < 1 or not fps > 0:
+        raise ValueError(f"targets need num_frames >= 1 and fps > 0, not {num_frames}, {fps}")
     config = pitch_config or PitchConfig()
-    track = pitch_track(path, config)
-    f0 = _resample_to(np.asarray(track.f0_hz, dtype=np.float64), track.fps, fps, num_frames)
-    voiced = _resample_to(np.asarray(track.voiced), track.fps, fps, num_frames)
-    return targets_from_f0(f0, voiced, geom, source=f"audio:{track.method}",
-                           audio_sha256=audio_sha256(path))
+    audio_s = audio_duration_s(path)
+    track = pitch_track(path, config, max_seconds=num_frames / fps + AUDIO_MARGIN_S)
+    f0, voiced = _align_track(track, fps, num_frames, audio_s)
+    targets = targets_from_f0(f0, voiced, geom, source=f"audio:{track.method}",
+                              audio_sha256=track.audio_sha256)
+    targets.audio_duration_s = audio_s
+    return targets
+
+
+def overlap_warning(audio: str | Path, motion: str | Path, targets: PlayingTargets | None,
+                    fps: float) -> str | None:
+    """The line to print when recording and motion differ by more than one frame, else None."""
+    audio_s = None if targets is None else targets.audio_duration_s
+    if audio_s is None:
+        return None
+    motion_s = targets.num_frames / fps
+    if abs(audio_s - motion_s) <= 1.0 / fps:
+        return None
+    return (f"warning: {audio} lasts {audio_s:.1f} s, {motion} {motion_s:.1f} s: "
+            f"audio metrics use the {min(audio_s, motion_s):.1f} s overlap")

@@ -227,3 +227,146 @@ def test_unreadable_cache_entry_is_recomputed(tmp_path):
     entry.write_bytes(b"not an npz")
     again = pitch_track(path, PYIN, cache_dir=tmp_path)
     np.testing.assert_array_equal(first.f0_hz, again.f0_hz)
+
+
+# Bounded decoding ----------------------------------------------------------------------------
+
+
+def test_max_seconds_decodes_only_the_start(tmp_path):
+    full = harmonic(220.0, 3.0)
+    path = write(tmp_path / "s.wav", full)
+    head, sr = load_audio(path, max_seconds=1.25)
+    assert sr == SR and len(head) == 20000
+    np.testing.assert_array_equal(head, load_audio(path)[0][:20000])
+    assert len(load_audio(path, max_seconds=60.0)[0]) == len(full)  # longer than the file: all
+
+
+def test_stereo_is_mixed_block_by_block(tmp_path, monkeypatch):
+    monkeypatch.setattr(audio, "DECODE_BLOCK", 1000)  # many blocks, one partial at the end
+    left = harmonic(220.0, 1.0)
+    stereo = np.stack([left, -0.5 * left], axis=1)
+    path = write(tmp_path / "s.wav", stereo, SR)
+    expected = sf.read(path, dtype="float32")[0].mean(axis=1)
+    np.testing.assert_allclose(load_audio(path)[0], expected, atol=1e-7)
+    np.testing.assert_allclose(load_audio(path, max_seconds=0.3)[0], expected[:4800], atol=1e-7)
+
+
+def test_ffmpeg_fallback_honours_max_seconds(tmp_path):
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    src = write(tmp_path / "s.wav", harmonic(220.0, 3.0))
+    dst = tmp_path / "s.m4a"
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-i", src, "-c:a", "aac", str(dst)]
+    subprocess.run(cmd, check=True)
+    samples, _ = load_audio(dst, max_seconds=1.0)
+    assert len(samples) == SR
+    assert audio.audio_duration_s(dst) == pytest.approx(3.0, abs=0.05)  # container header
+
+
+def test_max_seconds_must_be_positive(tmp_path):
+    path = write(tmp_path / "s.wav", harmonic(220.0, 0.2))
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="max_seconds"):
+            load_audio(path, max_seconds=bad)
+
+
+def test_audio_duration_from_header(tmp_path):
+    stereo = np.stack([harmonic(220.0, 1.5, 44100)] * 2, axis=1)
+    assert audio.audio_duration_s(write(tmp_path / "a.wav", stereo, 44100)) == 1.5
+    assert audio.audio_duration_s(write(tmp_path / "one.wav", np.zeros(1), 8000)) == 1 / 8000
+    assert audio.audio_duration_s(write(tmp_path / "f.flac", harmonic(220.0, 2.0))) == 2.0
+    with pytest.raises(AudioError, match="cannot decode"):
+        bad = tmp_path / "bad.wav"
+        bad.write_bytes(b"RIFF" + bytes(range(256)) * 8)
+        audio.audio_duration_s(bad)
+    with pytest.raises(AudioError, match="not found"):
+        audio.audio_duration_s(tmp_path / "missing.wav")
+
+
+def test_audio_duration_counts_samples_without_a_header_duration(tmp_path, monkeypatch):
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    src = write(tmp_path / "s.wav", harmonic(220.0, 1.0))
+    dst = tmp_path / "s.m4a"
+    cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-i", src, "-c:a", "aac", str(dst)]
+    subprocess.run(cmd, check=True)
+    monkeypatch.setattr(audio, "_ffmpeg_header_duration_s", lambda exe, path: None)
+    assert audio.audio_duration_s(dst) == pytest.approx(1.0, abs=0.05)
+
+
+def test_undecodable_mp3_prints_nothing_itself(tmp_path, capfd):
+    fake = tmp_path / "text.mp3"
+    fake.write_text("not audio at all\n" * 40)
+    with pytest.raises(AudioError, match="cannot decode"):
+        load_audio(fake)
+    with pytest.raises(AudioError, match="cannot decode"):
+        audio.audio_duration_s(fake)
+    assert capfd.readouterr().err == ""  # libmpg123's "Note: ..." lines are muted
+
+
+def test_audio_sha256_streams_in_chunks(tmp_path, monkeypatch):
+    import hashlib
+    import io
+
+    data = np.random.default_rng(1).bytes(3 * (1 << 20) + 5)
+    path = tmp_path / "big.bin"
+    path.write_bytes(data)
+    sizes = []
+
+    class Spy(io.FileIO):
+        def read(self, size=-1):
+            sizes.append(size)
+            return super().read(size)
+
+    monkeypatch.setattr(audio.Path, "open", lambda self, mode="r": Spy(self, mode.strip("b")))
+    assert audio.audio_sha256(path) == hashlib.sha256(data).hexdigest()
+    assert sizes and all(0 < s <= 1 << 20 for s in sizes)
+
+
+def test_cache_key_includes_max_seconds(tmp_path, monkeypatch):
+    path = write(tmp_path / "tone.wav", harmonic(220.0, 2.0))
+    cache = tmp_path / "cache"
+    short = pitch_track(path, PYIN, cache_dir=cache, max_seconds=1.0)
+    full = pitch_track(path, PYIN, cache_dir=cache)
+    assert (len(short), len(full)) == (30, 60)
+    assert len(list(cache.glob("*.npz"))) == 2
+    assert short.audio_sha256 == full.audio_sha256 == audio.audio_sha256(path)
+
+    monkeypatch.setattr(audio, "estimate_f0", lambda *a, **k: pytest.fail("not cached"))
+    again = pitch_track(path, PYIN, cache_dir=cache, max_seconds=1.0)
+    np.testing.assert_array_equal(again.f0_hz, short.f0_hz)
+    assert again.audio_sha256 == short.audio_sha256
+
+
+# Targets on the motion's frames --------------------------------------------------------------
+
+
+def test_targets_cover_exactly_the_motion_frames(tmp_path, monkeypatch):
+    from elgar_phys import targets as targets_mod
+
+    monkeypatch.setenv("ELGAR_PHYS_CACHE", str(tmp_path / "cache"))
+    path = write(tmp_path / "tone.wav", harmonic(220.0, 1.0))
+    spans = []
+    real = audio.load_audio
+    monkeypatch.setattr(audio, "load_audio",
+                        lambda p, sr=SR, max_seconds=None: spans.append(max_seconds)
+                        or real(p, sr, max_seconds))
+    short = targets_mod.targets_from_audio(path, 15, 30.0, pitch_config=PYIN)  # 0.5 s motion
+    assert spans == [0.5 + targets_mod.AUDIO_MARGIN_S]
+    assert short.num_frames == 15 and short.voiced.all() and short.audio_duration_s == 1.0
+
+    long = targets_mod.targets_from_audio(path, 100, 50.0, pitch_config=PYIN)  # 2.0 s at 50 fps
+    assert long.num_frames == 100 and long.candidates.shape == (100, 4, 3)
+    assert not long.voiced[50:].any() and np.all(long.f0_hz[50:] == 0)
+    assert long.voiced[2:48].mean() > 0.9
+    assert long.audio_sha256 == audio.audio_sha256(path)
+
+
+def test_overlap_warning_only_beyond_one_frame():
+    from elgar_phys.targets import overlap_warning, targets_from_f0
+
+    targets = targets_from_f0(np.zeros(60))
+    assert overlap_warning("a.wav", "m.npz", targets, 30.0) is None  # no recording
+    targets.audio_duration_s = 2.0 + 0.99 / 30
+    assert overlap_warning("a.wav", "m.npz", targets, 30.0) is None
+    targets.audio_duration_s = 125.04
+    assert overlap_warning("a.wav", "m.npz", targets, 30.0) == (
+        "warning: a.wav lasts 125.0 s, m.npz 2.0 s: audio metrics use the 2.0 s overlap")

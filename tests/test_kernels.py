@@ -356,12 +356,25 @@ def test_torch_float32_and_no_grad(sdf: MeshSDF) -> None:
 # ------------------------------------------------------------------------------------------
 
 
-def test_normal_sign_matches_brute_force_on_concave_mesh(mesh: trimesh.Trimesh) -> None:
-    fast = MeshSDF.from_trimesh(mesh, max_dist=0.5, winding_accuracy=None)
-    groups = _query_points(np.random.default_rng(7))
-    pts = np.concatenate(list(groups.values()))
-    ref, _ = _reference_sdf(mesh, pts)
-    np.testing.assert_allclose(fast.signed_distance(pts).sdf, np.minimum(ref, 0.5), atol=TOL)
+def test_check_accuracy_setting_matches_brute_force() -> None:
+    """The check's SDF settings (bounded reach, winding accuracy) on the concave test mesh and
+    on near-surface points of every cello part."""
+    from elgar_phys.cello import cello_meshes
+    from elgar_phys.scene.queries import SDF_REACH_M, WINDING_ACCURACY
+
+    rng = np.random.default_rng(7)
+    bouts = _bouts_mesh()
+    pts = np.concatenate(list(_query_points(rng).values()))
+    fast = MeshSDF.from_trimesh(bouts, max_dist=SDF_REACH_M, winding_accuracy=WINDING_ACCURACY)
+    ref, _ = _reference_sdf(bouts, pts)
+    np.testing.assert_allclose(fast.signed_distance(pts).sdf, np.minimum(ref, SDF_REACH_M),
+                               atol=TOL)
+    for name, part in cello_meshes().items():
+        near = part.sample(3000, seed=1) + rng.normal(0.0, 0.01, (3000, 3))
+        exact = MeshSDF.from_trimesh(part).signed_distance(near).sdf
+        quick = MeshSDF.from_trimesh(part, max_dist=SDF_REACH_M,
+                                     winding_accuracy=WINDING_ACCURACY).signed_distance(near).sdf
+        np.testing.assert_allclose(quick, np.minimum(exact, SDF_REACH_M), atol=TOL, err_msg=name)
 
 
 def test_capsule_clearance_equals_full_sampling_where_it_matters(

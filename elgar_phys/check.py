@@ -176,12 +176,18 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
         series["f0_hz"] = f0
         summary["voiced_frames"] = int(voiced.sum())
         summary["pitch_source"] = targets.source
-        fcd = metrics.fcd(pos.left_fingertips, cand, mask)
+        # A pitch an open string sounds needs no finger (ELGAR measures the note-playing
+        # finger), so those frames leave FCD; their bow is measured to that open string.
+        open_string = np.where(mask & (frac >= 0.999), 1, 0).argmax(axis=1)
+        is_open = (mask & (frac >= 0.999)).any(axis=1)
+        fcd = metrics.fcd(pos.left_fingertips, cand, mask & ~is_open[:, None])
         summary["fcd_mm"] = fcd.mean_mm
+        summary["open_string_frames"] = int(is_open.sum())
         series["fcd_mm"] = fcd.per_frame_mm
-        series["target_string"] = fcd.chosen_string
+        target_string = np.where(is_open, open_string, fcd.chosen_string)
+        series["target_string"] = target_string
         if pos.frog is not None:
-            bsd = metrics.bsd(pos.frog, pos.tip, nut, bridge, fcd.chosen_string)
+            bsd = metrics.bsd(pos.frog, pos.tip, nut, bridge, target_string)
             summary["bsd_mm"] = bsd.mean_mm
             series["bsd_mm"] = bsd.per_frame_mm
         summary["implied_pitch_accuracy"] = metrics.pitch_accuracy(implied, f0, voiced)
@@ -197,11 +203,10 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
             series["string_mismatch"] = (voiced & (bow_string >= 0) & (stop_string >= 0)
                                          & (bow_string != stop_string))
         # Contact of the playing fingertip (stopped notes) and of the hair (all voiced notes).
-        s = np.maximum(fcd.chosen_string, 0)
         rows = np.arange(t)
-        has = fcd.chosen_string >= 0
-        chosen_frac = np.where(has, frac[rows, s], np.nan)
-        stopped = has & (chosen_frac < 0.999)
+        stopped = fcd.chosen_string >= 0
+        has = target_string >= 0
+        s = np.maximum(target_string, 0)
         tip_to_string = geom.distance_to_string(pos.left_fingertips)[rows, :, s].min(axis=1)
         summary["fingertip_contact_ratio"] = metrics.contact_ratio(
             tip_to_string, stopped, config.fingertip_contact_m)

@@ -117,7 +117,7 @@ def _check_one(job: dict):
     """Check one file (runs in a worker process); returns (report | None, error | None)."""
     from elgar_phys.audio import AudioError, PitchConfig
     from elgar_phys.check import CheckConfig, check_motion
-    from elgar_phys.targets import overlap_warning, targets_from_audio, targets_from_f0
+    from elgar_phys.targets import overlap_warning, targets_for_motion, targets_from_audio
 
     try:
         motion = load_motion(job["motion"], bow=job["bow"])
@@ -129,8 +129,8 @@ def _check_one(job: dict):
             warning = overlap_warning(job["audio"], job["motion"], targets, motion.fps)
             if warning:
                 print(warning, file=sys.stderr)
-        elif motion.f0 is not None:
-            targets = targets_from_f0(motion.f0)
+        else:
+            targets = targets_for_motion(motion)
         config = CheckConfig(with_mujoco=not job["no_mujoco"])
         report = check_motion(motion, targets, reference, config, job["thresholds"],
                               name=Path(job["motion"]).name)
@@ -196,6 +196,44 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0 if all(r.passed for r in reports) else 1
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The built-in passage: perform it, save it, check it, render a frame."""
+    import time
+
+    from elgar_phys.check import check_motion
+    from elgar_phys.motion import save_motion
+    from elgar_phys.report import format_report, plot_report, write_json
+    from elgar_phys.synth.performer import demo_motion
+    from elgar_phys.targets import targets_for_motion
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    motion = demo_motion()
+    path = save_motion(motion, out / "demo.npz")
+    print(f"performed the demo passage ({motion.duration_s:.1f} s) in "
+          f"{time.perf_counter() - t0:.0f} s: {path}")
+    report = check_motion(motion, targets_for_motion(motion), name=path.name)
+    print(format_report(report))
+    write_json([report], out / "demo_check.json")
+    plot_report(report, out / "demo_check.png")
+    if not args.no_render:
+        from elgar_phys.gl import RenderingUnavailable, select_offscreen_backend
+
+        try:
+            select_offscreen_backend()
+            from elgar_phys.viewer import RenderConfig, render_png
+
+            for camera in ("front", "left_hand"):
+                render_png(motion, out / f"demo_{camera}.png", motion.num_frames // 2,
+                           RenderConfig(camera=camera))
+        except RenderingUnavailable as err:
+            print(f"no frame rendered: {err}")
+    print(f"wrote {out}/: demo.npz, demo_check.json, demo_check.png"
+          + ("" if args.no_render else ", demo_front.png, demo_left_hand.png"))
+    return 0 if report.passed else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="elgar-phys", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -246,6 +284,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-mujoco", action="store_true",
                    help="skip the MuJoCo replay (no chair check, no cross-check column)")
     p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("demo", help="perform, check and render the built-in passage")
+    p.add_argument("-o", "--output", type=Path, default=Path("demo_out"))
+    p.add_argument("--no-render", action="store_true")
+    p.set_defaults(func=cmd_demo)
     return parser
 
 

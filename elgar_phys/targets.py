@@ -89,3 +89,17 @@ def overlap_warning(audio: str | Path, motion: str | Path, targets: PlayingTarge
         return None
     return (f"warning: {audio} lasts {audio_s:.1f} s, {motion} {motion_s:.1f} s: "
             f"audio metrics use the {min(audio_s, motion_s):.1f} s overlap")
+
+
+def targets_for_motion(motion, geom: CelloGeometry | None = None) -> PlayingTargets | None:
+    """Targets a motion carries itself: its `f0`, else the pitch its `contact_string` and
+    `contact_fraction` say it plays (synthetic performances); None if it carries neither."""
+    geom = geom or default_cello()
+    if motion.f0 is not None:
+        return targets_from_f0(motion.f0, geom=geom)
+    if motion.contact_string is not None and motion.contact_fraction is not None:
+        s = np.asarray(motion.contact_string)
+        frac = np.clip(np.asarray(motion.contact_fraction, dtype=np.float64), 1e-3, 1.0)
+        f0 = np.where(s >= 0, geom.open_pitch_hz[np.maximum(s, 0)] / frac, 0.0)
+        return targets_from_f0(f0, geom=geom, source="motion contacts")
+    return None

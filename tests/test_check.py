@@ -1,0 +1,79 @@
+"""position_metrics on hand-built positions with known answers; thresholds files."""
+
+import json
+
+import numpy as np
+import pytest
+
+from elgar_phys.cello import default_cello
+from elgar_phys.check import CheckConfig, PerformancePositions, Thresholds, position_metrics
+from elgar_phys.targets import targets_from_f0
+
+G = default_cello()
+D, A = 2, 3
+
+
+def _positions(stop_points: np.ndarray, bow_string: int, t: int) -> PerformancePositions:
+    """Left fingertips: the first at `stop_points`, the rest 40 mm away; the bow crossing
+    `bow_string` at 50 mm from the bridge, on its surface."""
+    tips = np.repeat(stop_points[:, None], 5, axis=1).copy()
+    tips[:, 1:] += 0.04 * G.axis_side
+    tips[:, 0] -= G.axis_front * (G.string_radius[D] + 0.001)  # pad on top of the string
+    contact = G.bridge[bow_string] + 0.05 * G.string_direction[bow_string]
+    contact = contact - G.axis_front * (G.string_radius[bow_string] + 0.001)
+    across = G.axis_side
+    frog = np.tile(contact - 0.3 * across, (t, 1))
+    tip = np.tile(contact + 0.45 * across, (t, 1))
+    return PerformancePositions(tips, frog, tip, None, 30.0)
+
+
+def test_stopped_note_played_exactly():
+    t = 10
+    f0 = np.full(t, G.open_pitch_hz[D] * 2 ** (4 / 12))  # F#3 on the D string
+    stop = np.tile(G.stop_point(D, 2 ** (-4 / 12)), (t, 1))
+    summary, series = position_metrics(_positions(stop, D, t), targets_from_f0(f0))
+    assert summary["fcd_mm"] == pytest.approx(G.string_radius[D] * 1e3 + 1.0, abs=1e-6)
+    assert summary["bsd_mm"] == pytest.approx(G.string_radius[D] * 1e3 + 1.0, abs=0.01)
+    assert summary["implied_pitch_accuracy"] == 1.0
+    assert summary["string_agreement"] == 1.0
+    assert summary["fingertip_contact_ratio"] == 1.0
+    assert summary["bow_contact_ratio"] == 1.0
+    assert np.all(series["target_string"] == D)
+
+
+def test_open_string_frames_leave_fcd_and_bow_goes_to_that_string():
+    t = 10
+    f0 = np.concatenate([np.full(5, G.open_pitch_hz[A]),  # open A: no finger needed
+                         np.full(5, G.open_pitch_hz[D] * 2 ** (2 / 12))])
+    stop = np.tile(G.stop_point(D, 2 ** (-2 / 12)), (t, 1))
+    stop[:5] += 0.2 * G.string_direction[D]  # the hand is far from any candidate
+    summary, series = position_metrics(_positions(stop, A, t), targets_from_f0(f0))
+    assert summary["open_string_frames"] == 5
+    assert np.isnan(series["fcd_mm"][:5]).all()
+    assert summary["fcd_mm"] == pytest.approx(G.string_radius[D] * 1e3 + 1.0, abs=1e-6)
+    assert np.all(series["target_string"][:5] == A)
+    assert np.allclose(series["bsd_mm"][:5], G.string_radius[A] * 1e3 + 1.0, atol=0.01)
+
+
+def test_touch_threshold_controls_the_implied_pitch():
+    t = 4
+    f0 = np.full(t, G.open_pitch_hz[D] * 2 ** (2 / 12))
+    stop = np.tile(G.stop_point(D, 2 ** (-2 / 12)) - 0.012 * G.axis_front, (t, 1))  # hovering
+    near, _ = position_metrics(_positions(stop, D, t), targets_from_f0(f0),
+                               config=CheckConfig(touch_threshold_m=0.02))
+    far, _ = position_metrics(_positions(stop, D, t), targets_from_f0(f0))
+    assert near["implied_pitch_accuracy"] == 1.0
+    assert far["implied_pitch_accuracy"] == 0.0  # nothing presses: the open D sounds
+
+
+def test_thresholds_file(tmp_path):
+    good = tmp_path / "t.json"
+    good.write_text(json.dumps({"fcd_mm": 5, "penetration_max_mm": 1.0}))
+    th = Thresholds.from_json(good)
+    assert th.fcd_mm == 5.0 and th.penetration_max_mm == 1.0 and th.bsd_mm == 4.0
+    for text, needle in (('{"nope": 1}', "unknown"), ("[1, 2]", "object"),
+                         ('{"fcd_mm": "x"}', "numbers"), ("{", "unreadable")):
+        bad = tmp_path / "bad.json"
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=needle):
+            Thresholds.from_json(bad)

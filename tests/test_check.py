@@ -21,7 +21,10 @@ def _positions(stop_points: np.ndarray, bow_string: int, t: int) -> PerformanceP
     tips[:, 0] -= G.axis_front * (G.string_radius[D] + 0.001)  # pad on top of the string
     contact = G.bridge[bow_string] + 0.05 * G.string_direction[bow_string]
     contact = contact - G.axis_front * (G.string_radius[bow_string] + 0.001)
-    across = G.axis_side
+    # Tangent to the arched bridge at that string, so the bow clears its neighbours.
+    lo, hi = max(bow_string - 1, 0), min(bow_string + 1, 3)
+    across = G.bridge[hi] - G.bridge[lo]
+    across /= np.linalg.norm(across)
     frog = np.tile(contact - 0.3 * across, (t, 1))
     tip = np.tile(contact + 0.45 * across, (t, 1))
     return PerformancePositions(tips, frog, tip, None, 30.0)

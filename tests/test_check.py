@@ -30,13 +30,26 @@ def _positions(stop_points: np.ndarray, bow_string: int, t: int) -> PerformanceP
     return PerformancePositions(tips, frog, tip, None, 30.0)
 
 
+def _dense_distance(p0, p1, q0, q1, n: int = 4001) -> float:
+    """Brute-force segment distance (mm) by dense sampling, independent of the metric code."""
+    u = np.linspace(0.0, 1.0, n)[:, None]
+    a = p0 + u * (p1 - p0)
+    b = q0 + u * (q1 - q0)
+    best = np.inf
+    for chunk in np.array_split(a, 40):
+        best = min(best, np.linalg.norm(chunk[:, None] - b[None], axis=-1).min())
+    return best * 1e3
+
+
 def test_stopped_note_played_exactly():
     t = 10
     f0 = np.full(t, G.open_pitch_hz[D] * 2 ** (4 / 12))  # F#3 on the D string
     stop = np.tile(G.stop_point(D, 2 ** (-4 / 12)), (t, 1))
-    summary, series = position_metrics(_positions(stop, D, t), targets_from_f0(f0))
+    pos = _positions(stop, D, t)
+    summary, series = position_metrics(pos, targets_from_f0(f0))
     assert summary["fcd_mm"] == pytest.approx(G.string_radius[D] * 1e3 + 1.0, abs=1e-6)
-    assert summary["bsd_mm"] == pytest.approx(G.string_radius[D] * 1e3 + 1.0, abs=0.01)
+    ref = _dense_distance(pos.frog[0], pos.tip[0], G.nut[D], G.bridge[D])
+    assert summary["bsd_mm"] == pytest.approx(ref, abs=0.01)
     assert summary["implied_pitch_accuracy"] == 1.0
     assert summary["string_agreement"] == 1.0
     assert summary["fingertip_contact_ratio"] == 1.0
@@ -50,12 +63,14 @@ def test_open_string_frames_leave_fcd_and_bow_goes_to_that_string():
                          np.full(5, G.open_pitch_hz[D] * 2 ** (2 / 12))])
     stop = np.tile(G.stop_point(D, 2 ** (-2 / 12)), (t, 1))
     stop[:5] += 0.2 * G.string_direction[D]  # the hand is far from any candidate
-    summary, series = position_metrics(_positions(stop, A, t), targets_from_f0(f0))
+    pos = _positions(stop, A, t)
+    summary, series = position_metrics(pos, targets_from_f0(f0))
     assert summary["open_string_frames"] == 5
     assert np.isnan(series["fcd_mm"][:5]).all()
     assert summary["fcd_mm"] == pytest.approx(G.string_radius[D] * 1e3 + 1.0, abs=1e-6)
     assert np.all(series["target_string"][:5] == A)
-    assert np.allclose(series["bsd_mm"][:5], G.string_radius[A] * 1e3 + 1.0, atol=0.01)
+    ref = _dense_distance(pos.frog[0], pos.tip[0], G.nut[A], G.bridge[A])
+    assert np.allclose(series["bsd_mm"][:5], ref, atol=0.01)
 
 
 def test_touch_threshold_controls_the_implied_pitch():

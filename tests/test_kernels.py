@@ -406,3 +406,14 @@ def test_cello_parts_are_thinner_than_the_sdf_reach() -> None:
         d = exact.signed_distance(rng.uniform(lo, hi, size=(20000, 3))).sdf
         assert (d < 0).any(), name
         assert -d.min() < SDF_REACH_M, (name, -d.min())
+
+
+def test_thick_capsule_far_from_the_mesh_is_clear(mesh: trimesh.Trimesh) -> None:
+    """A capsule thicker than the SDF's reach must not read as penetrating when merely far."""
+    near_sdf = MeshSDF.from_trimesh(mesh, max_dist=0.05)
+    top = mesh.bounds[1][2]
+    a = np.array([[0.0, 0.0, top + 0.13]])
+    b = a + [0.1, 0.0, 0.0]
+    clearance = near_sdf.capsule_signed_distance(a, b, 0.11, samples=5).distance
+    assert clearance[0] > 0.0
+    np.testing.assert_allclose(clearance, 0.02, atol=TOL)

@@ -283,7 +283,8 @@ def _capsule_sample_kernel(
 ):
     i, k = wp.tid()
     t = _axis_param(k, samples)
-    s, c, n = _mesh_sdf(mesh_ids, a[i] + t * (b[i] - a[i]), max_dist, accuracy)
+    # Reach past the radius, so a thick capsule far from every surface reads as clear.
+    s, c, n = _mesh_sdf(mesh_ids, a[i] + t * (b[i] - a[i]), max_dist + radius[i], accuracy)
     value[i, k] = s - radius[i]
     closest[i, k] = c
     normal[i, k] = n

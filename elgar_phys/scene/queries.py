@@ -49,11 +49,14 @@ def cello_sdfs(geom: CelloGeometry | None = None) -> dict[str, object]:
     # end pin entering the body never confuse the sign; far parts cost one pruned BVH visit.
     # Winding-number signs at accuracy 1.0 were exact on every near-surface test point and run
     # ~1.7x faster than at 2.0; Warp's normal-based sign was wrong near thin parts.
-    def group(names) -> MeshSDF:
-        return MeshSDF.from_trimesh(*[meshes[k] for k in names], max_dist=max_dist,
+    def group(names, reach: float) -> MeshSDF:
+        return MeshSDF.from_trimesh(*[meshes[k] for k in names], max_dist=reach,
                                     winding_accuracy=WINDING_ACCURACY)
 
-    return {"body": group(BODY_PARTS), "neck": group(NECK_PARTS), "all": group(meshes)}
+    # Capsule queries reach `max_dist` past each capsule's radius (see kernels), so thick torso
+    # capsules far from the cello read as clear rather than as saturated.
+    return {"body": group(BODY_PARTS, max_dist), "neck": group(NECK_PARTS, max_dist),
+            "all": group(meshes, max_dist)}
 
 
 @dataclass

@@ -196,41 +196,49 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0 if all(r.passed for r in reports) else 1
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    """The built-in passage: perform it, save it, check it, render a frame."""
-    import time
+def demo_motion_path() -> Path:
+    """The built-in demo performance (made by scripts/make_demo_motion.py with the performer)."""
+    from importlib import resources
 
+    return Path(str(resources.files("elgar_phys.data").joinpath("demo_scale.npz")))
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The built-in performance: check it, write its report and plot, render two frames."""
+    import shutil
+
+    from elgar_phys.gl import RenderingUnavailable, select_offscreen_backend
+
+    render_error = None
+    if not args.no_render:  # the GL backend must be chosen before MuJoCo is first imported
+        try:
+            select_offscreen_backend()
+        except RenderingUnavailable as err:
+            render_error = err
     from elgar_phys.check import check_motion
-    from elgar_phys.motion import save_motion
     from elgar_phys.report import format_report, plot_report, write_json
-    from elgar_phys.synth.performer import demo_motion
     from elgar_phys.targets import targets_for_motion
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    motion = demo_motion()
-    path = save_motion(motion, out / "demo.npz")
-    print(f"performed the demo passage ({motion.duration_s:.1f} s) in "
-          f"{time.perf_counter() - t0:.0f} s: {path}")
+    path = out / "demo.npz"
+    shutil.copyfile(demo_motion_path(), path)
+    motion = load_motion(path)
     report = check_motion(motion, targets_for_motion(motion), name=path.name)
     print(format_report(report))
     write_json([report], out / "demo_check.json")
     plot_report(report, out / "demo_check.png")
-    if not args.no_render:
-        from elgar_phys.gl import RenderingUnavailable, select_offscreen_backend
+    written = ["demo.npz", "demo_check.json", "demo_check.png"]
+    if render_error is not None:
+        print(f"no frame rendered: {render_error}")
+    elif not args.no_render:
+        from elgar_phys.viewer import RenderConfig, render_png
 
-        try:
-            select_offscreen_backend()
-            from elgar_phys.viewer import RenderConfig, render_png
-
-            for camera in ("front", "left_hand"):
-                render_png(motion, out / f"demo_{camera}.png", motion.num_frames // 2,
-                           RenderConfig(camera=camera))
-        except RenderingUnavailable as err:
-            print(f"no frame rendered: {err}")
-    print(f"wrote {out}/: demo.npz, demo_check.json, demo_check.png"
-          + ("" if args.no_render else ", demo_front.png, demo_left_hand.png"))
+        for camera in ("front", "left_hand", "bow"):
+            render_png(motion, out / f"demo_{camera}.png", motion.num_frames // 2,
+                       RenderConfig(camera=camera))
+            written.append(f"demo_{camera}.png")
+    print(f"wrote {out}/: {', '.join(written)}")
     return 0 if report.passed else 1
 
 
@@ -285,7 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="skip the MuJoCo replay (no chair check, no cross-check column)")
     p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser("demo", help="perform, check and render the built-in passage")
+    p = sub.add_parser("demo", help="check and render the built-in performance")
     p.add_argument("-o", "--output", type=Path, default=Path("demo_out"))
     p.add_argument("--no-render", action="store_true")
     p.set_defaults(func=cmd_demo)

@@ -27,12 +27,13 @@ BODY_PREFIX, CELLO_PREFIX, BOW_PREFIX = "body/", "cello/", "bow/"
 
 @dataclass(frozen=True)
 class ChairConfig:
-    # Placed under SPD-GEN's average body in its seated root placement: the pelvis capsule's
-    # lowest point sits ~0.51 m above the floor and the thighs slope down toward the knees, so
-    # the seat top is just below and its front edge stops where the thighs leave it.
-    seat_center: tuple[float, float] = (-0.09, 0.66)
-    seat_height: float = 0.48
-    seat_half: tuple[float, float] = (0.22, 0.16)
+    # Under SPD-GEN's average body in its seated root placement the pelvis capsule's lowest
+    # point is ~0.51 m above the floor and the thighs slope down ~38° to the knees. The seat top
+    # sits just below the pelvis, and its front edge stops behind the point where a sloping
+    # thigh would ride over it.
+    seat_center: tuple[float, float] = (-0.09, 0.70)
+    seat_height: float = 0.505
+    seat_half: tuple[float, float] = (0.22, 0.14)
     seat_thickness: float = 0.04
 
 

@@ -1,0 +1,1 @@
+"""Synthetic performances: the seated rest pose and the IK performer that plays given targets."""

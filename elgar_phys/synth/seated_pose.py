@@ -1,0 +1,529 @@
+"""A seated cellist's rest pose: authored joint angles refined by IK against chair, floor and cello.
+
+The root orientation and translation stay `BodyConfig`'s, so every synthetic motion shares the
+model's fixed root; only joint angles move. The pieces the refinement is built from (sample
+points on the collision capsules, a linearised cello SDF, rotation deltas on a base pose) are
+also what the performer's batched IK uses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+import torch
+
+from elgar_phys import skeleton
+from elgar_phys.cello import CelloGeometry, cello_meshes, default_cello
+from elgar_phys.kinematics import BodyModel, FKResult
+from elgar_phys.rotations import (
+    axis_angle_to_matrix,
+    matrix_to_axis_angle,
+    matrix_to_quaternion,
+    rot6d_to_matrix,
+)
+from elgar_phys.scene.mjcf import ChairConfig
+
+JI = skeleton.JOINT_INDEX
+IDENTITY_6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+
+# Hand-authored seated pose, axis-angle (rad) in each joint's parent frame (SMPL-X canonical
+# axes: +X the subject's left, +Y up, +Z forward). Sign conventions: hip flexion −X, knee
+# flexion +X, spine flexion +X; left elbow flexion −Y, right +Y; finger curl −Z on the left
+# hand, +Z on the right. The IK below only refines these.
+_BODY_POSE: dict[str, tuple[float, float, float]] = {
+    "left_hip": (-1.20, 0.10, 0.40),
+    "right_hip": (-1.20, -0.10, -0.40),
+    "left_knee": (1.45, 0.0, 0.0),
+    "right_knee": (1.45, 0.0, 0.0),
+    "left_ankle": (0.10, 0.0, -0.05),
+    "right_ankle": (0.10, 0.0, 0.05),
+    "spine1": (0.55, 0.0, 0.0),
+    "spine2": (0.20, 0.0, 0.0),
+    "spine3": (0.15, 0.0, 0.0),
+    "neck": (0.10, 0.0, 0.0),
+    "head": (0.30, 0.25, 0.0),
+    "left_collar": (-0.05, 0.05, -0.15),
+    "right_collar": (0.05, 0.10, 0.0),
+    "left_shoulder": (-0.15, -0.80, -0.40),
+    "right_shoulder": (0.0, 0.55, 0.55),
+    "left_elbow": (-0.50, -1.85, -0.50),
+    "right_elbow": (0.30, 0.90, -0.15),
+    "left_wrist": (-0.25, 0.0, 0.25),
+    "right_wrist": (0.35, -0.35, -0.05),
+}
+# Finger curl (MCP, PIP, DIP) in rad: a rounded left hand above the strings, a bow hold on the
+# right (pinky curved on top of the stick, the others draped over it).
+_LEFT_CURL = {"index": (0.55, 0.85, 0.40), "middle": (0.60, 0.90, 0.40),
+              "ring": (0.60, 0.90, 0.40), "pinky": (0.50, 0.80, 0.40)}
+_RIGHT_CURL = {"index": (0.50, 0.90, 0.35), "middle": (0.70, 1.05, 0.35),
+               "ring": (0.75, 1.05, 0.35), "pinky": (0.60, 1.20, 0.50)}
+_THUMB_POSE = {"left": ((0.30, 0.35, -0.20), (0.0, 0.0, -0.30), (0.0, 0.0, -0.25)),
+               "right": ((0.30, -0.35, 0.40), (0.0, 0.0, 0.45), (0.0, 0.0, 0.35))}
+
+
+def authored_pose(body: skeleton.BodyConfig | None = None) -> np.ndarray:
+    """(55, 3) axis-angle of the hand-authored seated pose, root from `body`."""
+    body = body or skeleton.BodyConfig()
+    pose = np.zeros((skeleton.NUM_JOINTS, 3))
+    pose[0] = body.root_orient
+    for name, aa in _BODY_POSE.items():
+        pose[JI[name]] = aa
+    for side, curls, sign in (("left", _LEFT_CURL, -1.0), ("right", _RIGHT_CURL, 1.0)):
+        for finger, curl in curls.items():
+            for k, angle in enumerate(curl, start=1):
+                pose[skeleton.finger_joint(side, finger, k)] = (0.0, 0.0, sign * angle)
+        for k, aa in enumerate(_THUMB_POSE[side], start=1):
+            pose[skeleton.finger_joint(side, "thumb", k)] = aa
+    return pose
+
+
+# ---- building blocks shared with the performer -----------------------------------------------
+
+
+@dataclass(frozen=True)
+class BodySamples:
+    """Points fixed to joints (capsule axes, palm surfaces), each with the radius around it.
+
+    Distance queries on the points minus their radius stand in for the capsules themselves. An
+    edge meeting a capsule between two points a gap s apart looks s²/8r farther than it is:
+    points stand `spacing` radii apart on thin capsules and at most `max_gap_m` on thick ones
+    (under 1 mm of error either way).
+    """
+
+    joint: np.ndarray  # (N,)
+    local: np.ndarray  # (N, 3) offset from the joint in its rest-aligned frame
+    radius: np.ndarray  # (N,)
+    label: tuple[str, ...]  # (N,) capsule or palm name of each point
+
+    @classmethod
+    def of(cls, joints_rest: np.ndarray, keep: Callable[[str, str], bool],
+           spacing: float = 0.6, max_gap_m: float = 0.02, palms: bool = True
+           ) -> BodySamples:
+        """Samples on every capsule (and palm box) whose (name, group) passes `keep`."""
+        caps, boxes = skeleton.collision_shapes(joints_rest)
+        joint, local, radius, label = [], [], [], []
+        for c in caps:
+            if not keep(c.name, c.group):
+                continue
+            a, b = np.asarray(c.start), np.asarray(c.end)
+            gap = min(spacing * c.radius, max_gap_m)
+            n = max(2, int(np.ceil(np.linalg.norm(b - a) / gap)) + 1)
+            for t in np.linspace(0.0, 1.0, n):
+                joint.append(c.body)
+                local.append(a + t * (b - a))
+                radius.append(c.radius)
+                label.append(c.name)
+        for box in boxes if palms else ():
+            if not keep(box.name, box.group):
+                continue
+            g = np.array([-1.0, 0.0, 1.0])
+            grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+            grid = grid[np.abs(grid).max(1) == 1.0]  # the 26 surface points of a 3x3x3 grid
+            for p in np.asarray(box.center) + grid * np.asarray(box.half_size):
+                joint.append(box.body)
+                local.append(p)
+                radius.append(0.0)
+                label.append(box.name)
+        return cls(np.asarray(joint, dtype=np.int64), np.asarray(local).reshape(-1, 3),
+                   np.asarray(radius), tuple(label))
+
+    def __len__(self) -> int:
+        return len(self.joint)
+
+    def mask(self, predicate: Callable[[str], bool]) -> np.ndarray:
+        return np.array([predicate(n) for n in self.label], dtype=bool)
+
+    def world(self, fk: FKResult) -> torch.Tensor:
+        """(..., N, 3) world positions: p_j + R_j · local."""
+        j = torch.as_tensor(self.joint, device=fk.joints.device)
+        loc = torch.as_tensor(self.local, dtype=fk.joints.dtype, device=fk.joints.device)
+        return fk.joints[..., j, :] + torch.einsum("...nab,nb->...na",
+                                                   fk.rotations[..., j, :, :], loc)
+
+
+@lru_cache(maxsize=4)
+def cello_sdf(geom: CelloGeometry | None = None, max_dist: float = 0.15):
+    """Warp SDF of the union of all cello meshes (built once per geometry)."""
+    from elgar_phys.scene.kernels import MeshSDF
+
+    return MeshSDF.from_trimesh(*cello_meshes(geom or default_cello()).values(),
+                                max_dist=max_dist)
+
+
+class LinearizedSDF:
+    """The cello's signed distance, re-queried now and then and linearised in between.
+
+    An exact warp query costs tens of µs a point on CPU, too much for every IK step over
+    hundreds of frames; between refreshes d(p) ≈ n·(p − closest), exact on flat patches and
+    differentiable. Points farther than the SDF's `max_dist` stay at `max_dist`.
+    """
+
+    def __init__(self, geom: CelloGeometry | None = None, max_dist: float = 0.15):
+        self.sdf = cello_sdf(geom, max_dist)
+        self.max_dist = max_dist
+        self.closest: torch.Tensor | None = None
+        self.normal: torch.Tensor | None = None
+        self.far: torch.Tensor | None = None
+
+    def refresh(self, points: torch.Tensor) -> torch.Tensor:
+        """Exact query at `points` (..., 3), kept for linearising; returns the signed distance
+        (...,) without gradients (call the object for a differentiable one)."""
+        flat = points.detach().reshape(-1, 3).cpu().double().numpy()
+        res = self.sdf.signed_distance(flat)
+        like = dict(dtype=points.dtype, device=points.device)
+        shape = points.shape
+        self.closest = torch.as_tensor(np.asarray(res.closest), **like).reshape(shape)
+        self.normal = torch.as_tensor(np.asarray(res.normal), **like).reshape(shape)
+        sdf = torch.as_tensor(np.asarray(res.sdf), **like).reshape(shape[:-1])
+        self.far = sdf >= self.max_dist * (1 - 1e-6)
+        return sdf
+
+    def __call__(self, points: torch.Tensor, refresh: bool = False) -> torch.Tensor:
+        """Linearised signed distance (...,) of `points`, re-queried first if `refresh`."""
+        if refresh or self.closest is None:
+            self.refresh(points)
+        lin = (self.normal * (points - self.closest)).sum(-1)
+        return torch.where(self.far, torch.full_like(lin, self.max_dist), lin)
+
+
+def identity_6d(shape: Sequence[int], dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    return torch.tensor(IDENTITY_6D, dtype=dtype).expand(*shape, 6).clone()
+
+
+def apply_deltas(base: torch.Tensor, delta6: torch.Tensor, joints: Sequence[int]) -> torch.Tensor:
+    """Local rotations (..., 55, 3, 3): `base` with joints[k] turned by delta6[..., k, :]."""
+    out = base.expand(*delta6.shape[:-2], *base.shape[-3:]).clone()
+    idx = torch.as_tensor(list(joints))
+    out[..., idx, :, :] = base[..., idx, :, :] @ rot6d_to_matrix(delta6)
+    return out
+
+
+def delta_vectors(base: torch.Tensor, local: torch.Tensor, joints: Sequence[int]) -> torch.Tensor:
+    """(..., K, 3) 2 sin(angle/2)·axis of each joint's turn away from `base`, in the joint's
+    frame: ≈ angle·axis when small and still growing up to a half turn, so that a prior on it
+    cannot be dodged by flipping a joint round."""
+    idx = torch.as_tensor(list(joints))
+    d = base[..., idx, :, :].transpose(-1, -2) @ local[..., idx, :, :]
+    return 2.0 * matrix_to_quaternion(d)[..., 1:]
+
+
+@dataclass(frozen=True)
+class JointPrior:
+    """How a joint may turn away from the rest pose, about three axes of its rest frame:
+    cost = Σ weight·(axis·v)² + LIMIT_WEIGHT·Σ relu(|axis·v| − limit)², v = `delta_vectors`."""
+
+    axes: np.ndarray  # (3, 3) rows
+    weight: np.ndarray  # (3,)
+    limit: np.ndarray  # (3,) in units of 2 sin(angle / 2) ≈ angle (rad)
+
+
+LIMIT_WEIGHT = 1e4
+_FREE = np.inf
+
+
+def joint_prior(joints_rest: np.ndarray, joint: int) -> JointPrior:
+    """Anatomy of one joint.
+
+    Finger joints bend about the axis across their bone and the palm normal, spread a little
+    at the knuckles and hardly twist about the bone (the SMPL-X pinky points ~40° off the
+    hand's x axis, so canonical axes would not do). The elbow bends about y and rolls about x
+    but never bends about z; spine and head keep their shape; shoulders move freely.
+    """
+    name = skeleton.JOINT_NAMES[joint]
+    if any(f in name for f in skeleton.FINGERS if f != "thumb"):
+        k = int(name[-1])
+        end = joints_rest[joint + 1] if k < 3 else 2 * joints_rest[joint] - joints_rest[
+            skeleton.PARENTS[joint]]
+        twist = (end - joints_rest[joint]) / np.linalg.norm(end - joints_rest[joint])
+        flex = np.cross(twist, [0.0, -1.0, 0.0])  # the palm faces -Y in the rest pose
+        flex /= np.linalg.norm(flex)
+        axes = np.stack([twist, np.cross(flex, twist), flex])
+        if k == 1:
+            return JointPrior(axes, np.array([300.0, 30.0, 10.0]), np.array([0.17, 0.35, 1.0]))
+        return JointPrior(axes, np.array([300.0, 300.0, 10.0]), np.array([0.17, 0.09, 1.0]))
+    if "thumb" in name:
+        return JointPrior(np.eye(3), np.full(3, 30.0), np.full(3, 0.8))
+    if name.startswith(("spine", "neck", "head")):
+        w = (300.0, 300.0, 300.0)
+    else:
+        w = {"collar": (30.0, 30.0, 30.0), "shoulder": (3.0, 3.0, 3.0),
+             "elbow": (3.0, 1.0, 100.0), "wrist": (3.0, 10.0, 3.0), "hip": (20.0, 20.0, 20.0),
+             "knee": (20.0, 200.0, 200.0), "ankle": (20.0, 20.0, 20.0),
+             "foot": (50.0, 50.0, 50.0)}[name.split("_", 1)[1]]
+    return JointPrior(np.eye(3), np.array(w), np.full(3, _FREE))
+
+
+def joint_prior_cost(rest: torch.Tensor, local: torch.Tensor, joints: Sequence[int],
+                     joints_rest: np.ndarray) -> torch.Tensor:
+    """Sum of `joint_prior` costs of `local` rotations against `rest`, over `joints`."""
+    priors = [joint_prior(joints_rest, j) for j in joints]
+    axes = torch.as_tensor(np.stack([p.axes for p in priors]), dtype=local.dtype)
+    weight = torch.as_tensor(np.stack([p.weight for p in priors]), dtype=local.dtype)
+    limit = torch.as_tensor(np.stack([p.limit for p in priors]), dtype=local.dtype)
+    c = (axes @ delta_vectors(rest, local, joints)[..., None])[..., 0]
+    return (weight * c**2).sum() + LIMIT_WEIGHT * (torch.relu(c.abs() - limit) ** 2).sum()
+
+
+_flush_depth = 0
+
+
+@contextmanager
+def flush_subnormals() -> Iterator[None]:
+    """Flush subnormal floats to zero while solving (nestable).
+
+    Adam's second moments decay into subnormals, and x86 CPUs handle those ~100x slower.
+    """
+    global _flush_depth
+    if _flush_depth == 0:
+        torch.set_flush_denormal(True)
+    _flush_depth += 1
+    try:
+        yield
+    finally:
+        _flush_depth -= 1
+        if _flush_depth == 0:
+            torch.set_flush_denormal(False)
+
+
+def hinge_mm(x_m: torch.Tensor) -> torch.Tensor:
+    """Squared violation in mm² of a constraint `x_m >= 0` given in metres."""
+    return torch.relu(-x_m * 1000.0) ** 2
+
+
+def left_knuckles(geom: CelloGeometry, string: np.ndarray | int, index_semitones: np.ndarray,
+                  side_m: float, lift_m: float) -> np.ndarray:
+    """(..., 3) target of the left knuckles' centre for a hand on `string` whose index finger
+    stands at `index_semitones`: `side_m` beyond that string toward the A side, `lift_m` above
+    the strings, level with the middle of the four fingertips. The hand moves across with the
+    string, as a cellist's elbow rises for the lower strings."""
+    s = np.asarray(index_semitones, dtype=np.float64) + 1.5
+    on = geom.stop_point(string, 2.0 ** (-s / 12.0))
+    return on + side_m * geom.axis_side - lift_m * geom.axis_front
+
+
+@lru_cache(maxsize=2)
+def neck_back_profile(geom: CelloGeometry | None = None, n: int = 40
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """(fractions (n,), points (n, 3)): the back of the neck behind the G-D midline.
+
+    Marches along +axis_front from the strings through fingerboard and neck and keeps the exit
+    point; fractions run from the neck's heel to the nut.
+    """
+    from elgar_phys.scene.kernels import MeshSDF
+
+    geom = geom or default_cello()
+    meshes = cello_meshes(geom)
+    sdf = MeshSDF.from_trimesh(meshes["neck"], meshes["fingerboard"], max_dist=0.1)
+    neck_u = (meshes["neck"].vertices - geom.string_origin) @ geom.axis_up
+    bridge_u = (0.5 * (geom.bridge[1] + geom.bridge[2]) - geom.string_origin) @ geom.axis_up
+    nut_u = (0.5 * (geom.nut[1] + geom.nut[2]) - geom.string_origin) @ geom.axis_up
+    f_heel = (neck_u.min() + 0.02 - bridge_u) / (nut_u - bridge_u)
+    fracs = np.linspace(f_heel, 0.97, n)
+    depth = np.linspace(0.0, 0.08, 161)
+    pts = []
+    for f in fracs:
+        mid = 0.5 * (geom.stop_point(1, f) + geom.stop_point(2, f))
+        line = mid + depth[:, None] * geom.axis_front
+        inside = np.asarray(sdf.signed_distance(line).sdf) < 0
+        last = int(np.flatnonzero(inside).max()) if inside.any() else 0
+        pts.append(line[min(last + 1, len(depth) - 1)])
+    return fracs, np.array(pts)
+
+
+# ---- the rest pose ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SeatedPoseConfig:
+    """Where the seated performer puts feet, knees, torso and hands; IK settings."""
+
+    body: skeleton.BodyConfig = field(default_factory=skeleton.BodyConfig)
+    chair: ChairConfig = field(default_factory=ChairConfig)
+    # Feet either side of the cello's lower bout, toes turned out (deg from straight ahead).
+    left_ankle_xy: tuple[float, float] = (0.30, 0.38)
+    right_ankle_xy: tuple[float, float] = (-0.33, 0.36)
+    foot_splay_deg: float = 18.0
+    knee_flexion_deg: float = 85.0
+    knee_clearance_m: float = 0.004  # legs against the cello body
+    seat_sink_m: float = 0.01  # thighs may press this far into the cushion-less seat
+    torso_lean_deg: float = 12.0  # the chest's up axis, forward of vertical
+    head_pitch_deg: float = 22.0  # gaze below the horizontal
+    head_yaw_deg: float = 18.0  # gaze toward the left hand
+    # Left hand in first position over the D string, fingers `hover_m` above it.
+    hand_string: int = 2
+    index_semitones: float = 2.0
+    hover_m: float = 0.012
+    # The arm comes from the A-string side: the knuckles (MCP joints) centre this far beyond
+    # the played string (toward the player's left) and this far above the string plane (bow
+    # side), so that the fingers arch over the fingerboard onto the string.
+    knuckle_side_m: float = 0.034
+    knuckle_lift_m: float = 0.015
+    # Right hand holding the bow on the D string at `bow_position` of the hair.
+    bow_position: float = 0.35
+    sounding_point_m: float = 0.05
+    iterations: int = 400
+    lr: float = 0.02
+    sdf_refresh: int = 10
+
+
+@dataclass(frozen=True)
+class SeatedPose:
+    pose: np.ndarray  # (55, 3) axis-angle
+    trans: np.ndarray  # (3,)
+
+
+_FINGER_ORDER = ("index", "middle", "ring", "pinky")
+_FLOOR_W, _SDF_W, _TARGET_W = 20.0, 10.0, 0.5
+
+
+def _direction_cost(v: torch.Tensor, target: np.ndarray) -> torch.Tensor:
+    t = torch.as_tensor(target / np.linalg.norm(target), dtype=v.dtype)
+    return 1.0 - (v / v.norm(dim=-1, keepdim=True) * t).sum(-1)
+
+
+def _world_dir(yaw_deg: float, pitch_deg: float) -> np.ndarray:
+    """Unit vector for a gaze/lean: 0, 0 = straight ahead (−y); yaw to the left (+x)."""
+    y, p = np.radians(yaw_deg), np.radians(pitch_deg)
+    return np.array([np.sin(y) * np.cos(p), -np.cos(y) * np.cos(p), -np.sin(p)])
+
+
+class _RestObjective:
+    def __init__(self, cfg: SeatedPoseConfig, model: BodyModel, geom: CelloGeometry):
+        self.cfg, self.model, self.geom = cfg, model, geom
+        J = model.joints_rest_np
+        self.samples = BodySamples.of(J, lambda n, g: True)
+        lab = self.samples.label
+        self.is_seat = np.array([n in ("pelvis", "left_thigh", "right_thigh") for n in lab])
+        self.is_leg = np.array([n.endswith(("thigh", "shin", "foot")) for n in lab])
+        caps, _ = skeleton.collision_shapes(J)
+        self.feet = [c for c in caps if c.group == "foot"]
+        self.sdf = LinearizedSDF(geom)
+        self._targets()
+
+    def _targets(self) -> None:
+        cfg, g = self.cfg, self.geom
+        s, front = cfg.hand_string, g.axis_front
+        semis = cfg.index_semitones + np.arange(len(_FINGER_ORDER))
+        self.left_tips = (g.stop_point(s, 2.0 ** (-semis / 12.0))
+                          - (g.string_radius[s] + cfg.hover_m) * front)
+        self.knuckles = left_knuckles(g, s, np.asarray(cfg.index_semitones), cfg.knuckle_side_m,
+                                      cfg.knuckle_lift_m)
+        fr, back = neck_back_profile(g)
+        f_thumb = 2.0 ** (-(cfg.index_semitones + 1.0) / 12.0)
+        self.thumb = np.array([np.interp(f_thumb, fr, back[:, i]) for i in range(3)])
+        contact = (g.bridge[s] + cfg.sounding_point_m * g.string_direction[s]
+                   - g.string_radius[s] * front)
+        self.bow_dir = g.axis_side
+        self.frog = contact - cfg.bow_position * self.model.bow.length * self.bow_dir
+        self.palm_normal = front - 0.6 * g.axis_up
+
+    def __call__(self, fk: FKResult, refresh: bool) -> torch.Tensor:
+        pts = self.samples.world(fk)[0]
+        rad = torch.as_tensor(self.samples.radius, dtype=pts.dtype)
+        dist = self.sdf(pts, refresh)
+        clear = torch.where(torch.as_tensor(self.is_leg), self.cfg.knee_clearance_m, 0.0)
+        cost = _SDF_W * hinge_mm(dist - rad - clear).sum()
+        return (cost + self._legs(fk) + self._seat(pts, rad) + self._torso(fk)
+                + self._hands(fk))
+
+    def _legs(self, fk: FKResult) -> torch.Tensor:
+        """Feet flat (both ends of each sole a capsule radius above the floor), placed and
+        turned out as configured; knees bent to the configured angle."""
+        cfg, P, R = self.cfg, fk.joints[0], fk.rotations[0]
+        cost = P.new_zeros(())
+        for cap, ankle_xy in zip(self.feet, (cfg.left_ankle_xy, cfg.right_ankle_xy),
+                                 strict=True):
+            j = cap.body
+            ends = P[j] + torch.stack([R[j] @ torch.as_tensor(e, dtype=P.dtype)
+                                       for e in (cap.start, cap.end)])
+            cost = cost + _FLOOR_W * (((ends[:, 2] - cap.radius) * 1000.0) ** 2).sum()
+            cost = cost + 0.05 * (((P[j, :2] - torch.as_tensor(ankle_xy, dtype=P.dtype))
+                                   * 1000.0) ** 2).sum()
+            side = 1.0 if cap.name.startswith("left") else -1.0
+            toe = _world_dir(side * cfg.foot_splay_deg, 0.0)
+            cost = cost + 200.0 * _direction_cost(ends[1] - ends[0], toe)
+        for s in ("left", "right"):
+            hip, knee, ankle = (P[JI[f"{s}_{n}"]] for n in ("hip", "knee", "ankle"))
+            a, b = knee - hip, ankle - knee
+            cos = (a * b).sum() / (a.norm() * b.norm())
+            cost = cost + 2000.0 * (cos - np.cos(np.radians(cfg.knee_flexion_deg))) ** 2
+        return cost
+
+    def _seat(self, pts: torch.Tensor, rad: torch.Tensor) -> torch.Tensor:
+        """Pelvis and thighs over the seat's footprint rest on it, sinking at most a little."""
+        cfg, ch = self.cfg, self.cfg.chair
+        over = ((pts[:, 0] - ch.seat_center[0]).abs() <= ch.seat_half[0]) & (
+            (pts[:, 1] - ch.seat_center[1]).abs() <= ch.seat_half[1])
+        bottom = pts[:, 2] - rad - (ch.seat_height - cfg.seat_sink_m)
+        return (hinge_mm(bottom) * (over & torch.as_tensor(self.is_seat))).sum()
+
+    def _torso(self, fk: FKResult) -> torch.Tensor:
+        cfg, P, R = self.cfg, fk.joints[0], fk.rotations[0]
+        # The chest's up axis (canonical +Y of spine3), leaning forward by the configured angle.
+        chest_up = R[JI["spine3"]] @ torch.tensor([0.0, 1.0, 0.0], dtype=P.dtype)
+        cost = 1000.0 * _direction_cost(chest_up, _world_dir(0.0, cfg.torso_lean_deg - 90.0))
+        gaze = R[JI["head"]] @ torch.tensor([0.0, 0.0, 1.0], dtype=P.dtype)
+        return cost + 100.0 * _direction_cost(gaze, _world_dir(cfg.head_yaw_deg,
+                                                               cfg.head_pitch_deg))
+
+    def _hands(self, fk: FKResult) -> torch.Tensor:
+        """Left fingers hovering in first position, knuckles beside the A string, thumb behind
+        the neck; the right hand holding the bow across the strings."""
+        P, R, tips = fk.joints[0], fk.rotations[0], fk.fingertips[0]
+
+        def sq(x: torch.Tensor, target: np.ndarray) -> torch.Tensor:
+            return (((x - torch.as_tensor(target, dtype=P.dtype)) * 1000.0) ** 2).sum()
+
+        order = [skeleton.FINGERTIP_NAMES.index(f"left_{f}_tip") for f in _FINGER_ORDER]
+        mcp = P[[skeleton.finger_joint("left", f, 1) for f in _FINGER_ORDER]]
+        thumb = tips[skeleton.FINGERTIP_NAMES.index("left_thumb_tip")]
+        cost = _TARGET_W * (sq(tips[order], self.left_tips) + sq(mcp.mean(0), self.knuckles)
+                            + 0.2 * sq(thumb, self.thumb) + sq(fk.frog[0], self.frog))
+        cost = cost + 100.0 * _direction_cost(mcp[0] - mcp[3], self.geom.axis_up)
+        across = P[JI["right_index1"]] - P[JI["right_pinky1"]]
+        cost = cost + 100.0 * _direction_cost(across, self.bow_dir)
+        palm = R[JI["right_wrist"]] @ torch.tensor([0.0, -1.0, 0.0], dtype=P.dtype)
+        return cost + 50.0 * _direction_cost(palm, self.palm_normal)
+
+
+REST_JOINTS: tuple[int, ...] = tuple(
+    j for j in range(1, skeleton.NUM_JOINTS) if j not in skeleton.JAW_EYE_JOINTS
+)
+
+
+@lru_cache(maxsize=4)
+def _solve(cfg: SeatedPoseConfig) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    dtype = torch.float64
+    geom = default_cello()
+    model = BodyModel.from_betas(np.asarray(cfg.body.betas), dtype=dtype)
+    objective = _RestObjective(cfg, model, geom)
+    base = axis_angle_to_matrix(torch.as_tensor(authored_pose(cfg.body), dtype=dtype))
+    trans = torch.as_tensor(cfg.body.trans, dtype=dtype)[None]
+    delta = identity_6d((1, len(REST_JOINTS)), dtype).requires_grad_(True)
+    opt = torch.optim.Adam([delta], lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.iterations, cfg.lr * 0.05)
+    for it in range(cfg.iterations):
+        opt.zero_grad()
+        local = apply_deltas(base, delta, REST_JOINTS)
+        fk = model(local, trans)
+        cost = objective(fk, refresh=it % cfg.sdf_refresh == 0)
+        cost = cost + joint_prior_cost(base, local, REST_JOINTS, model.joints_rest_np)
+        cost.backward()
+        opt.step()
+        sched.step()
+    with torch.no_grad():
+        local = apply_deltas(base, delta, REST_JOINTS)
+        pose = matrix_to_axis_angle(local)[0].numpy()
+    pose[0] = cfg.body.root_orient
+    return tuple(pose.reshape(-1)), tuple(cfg.body.trans)
+
+
+def seated_rest_pose(config: SeatedPoseConfig | None = None) -> SeatedPose:
+    """The refined seated pose (55, 3) axis-angle and root translation; cached per config."""
+    with flush_subnormals():
+        pose, trans = _solve(config or SeatedPoseConfig())
+    return SeatedPose(np.asarray(pose).reshape(skeleton.NUM_JOINTS, 3), np.asarray(trans))

@@ -1,0 +1,236 @@
+"""`check` finds planted faults: the right pair class, frame range and depth; a clean motion
+passes. The clean motion is the built-in demo, the IK performer's D-major scale
+(`scripts/make_demo_motion.py`); each fault is planted in the motion itself and its depth
+measured independently with trimesh."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from elgar_phys import skeleton
+from elgar_phys.cello import cello_meshes, default_cello
+from elgar_phys.check import check_motion
+from elgar_phys.kinematics import BodyModel
+from elgar_phys.motion import Motion
+from elgar_phys.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from elgar_phys.scene.primitives import pose_primitives, primitive_layout
+from elgar_phys.scene.queries import CAPSULE_SAMPLES, NECK_PARTS
+from elgar_phys.targets import targets_for_motion, targets_from_f0
+
+D, A = 2, 3
+GEOM = default_cello()
+MESHES = cello_meshes(GEOM)
+NECK = trimesh.util.concatenate([MESHES[k] for k in NECK_PARTS])
+ALL = trimesh.util.concatenate(list(MESHES.values()))
+
+
+@pytest.fixture(scope="module")
+def clean() -> Motion:
+    from elgar_phys.cli import demo_motion_path
+    from elgar_phys.motion import load_motion
+
+    return load_motion(demo_motion_path())
+
+
+def _posed(m: Motion):
+    body = BodyModel.from_betas(m.betas, dtype=torch.float64)
+    with torch.no_grad():
+        fk = body(m.rotation_matrices(), torch.as_tensor(m.trans), torch.as_tensor(m.bow_dir))
+        layout = primitive_layout(body)
+        posed = pose_primitives(fk, layout, torch.as_tensor(m.bow_dir), GEOM.axis_up)
+    return body, fk, layout, posed
+
+
+def _trimesh_capsule_depth(mesh, a, b, r) -> float:
+    """Independent depth of one capsule: r − min SDF over its axis samples (trimesh)."""
+    pts = a + np.linspace(0, 1, CAPSULE_SAMPLES)[:, None] * (b - a)
+    return float(r + trimesh.proximity.signed_distance(mesh, pts).max())
+
+
+def _copy(m: Motion, **changes) -> Motion:
+    fields = dict(poses=m.poses.copy(), trans=m.trans.copy(), betas=m.betas, fps=m.fps,
+                  bow_dir=m.bow_dir.copy(), contact_string=m.contact_string,
+                  contact_fraction=m.contact_fraction)
+    fields.update(changes)
+    return Motion(**fields)
+
+
+def _class(report, name):
+    return report.classes[name]
+
+
+def test_clean_motion_passes(clean):
+    report = check_motion(clean, targets_for_motion(clean))
+    assert report.passed, report.failures
+
+
+def test_finger_pushed_into_the_fingerboard(clean):
+    frames = range(5, 8)  # the index finger stops the D string here
+    target_depth = 0.005
+    body, fk, layout, posed = _posed(clean)
+    cap = layout.capsule_names.index("left_index3")
+    joints = [skeleton.finger_joint("left", "index", k) for k in (1, 2, 3)]
+    poses = clean.poses.copy()
+    from elgar_phys.scene.queries import cello_sdfs
+
+    neck = cello_sdfs(GEOM)["neck"]
+    r = layout.capsule_radius[cap]
+    for f in frames:
+        aa = torch.as_tensor(poses[f].reshape(55, 3)).clone()
+        tip = posed.capsule_b[f, cap].numpy()
+        for _ in range(3):  # aim the fingertip's cap centre so the cap is 5 mm deep
+            res = neck.signed_distance(tip[None])
+            target = res.closest[0] + res.normal[0] * (r - target_depth)
+            delta = torch.zeros(3, 3, dtype=torch.float64, requires_grad=True)
+            opt = torch.optim.Adam([delta], lr=0.02)
+            for _step in range(150):
+                a2 = aa.clone()
+                a2[joints] = aa[joints] + delta
+                out = body(axis_angle_to_matrix(a2)[None], torch.as_tensor(clean.trans[f:f + 1]))
+                R, p = out.rotations[0, joints[2]], out.joints[0, joints[2]]
+                end = p + R @ torch.as_tensor(layout.capsule_end[cap])
+                loss = ((end - torch.as_tensor(target)) ** 2).sum()
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+            aa[joints] = (aa[joints] + delta).detach()
+            tip = end.detach().numpy()
+        poses[f] = aa.reshape(-1).numpy()
+    faulty = _copy(clean, poses=poses)
+    _, _, _, fposed = _posed(faulty)
+    ref = [_trimesh_capsule_depth(NECK, fposed.capsule_a[f, cap].numpy(),
+                                  fposed.capsule_b[f, cap].numpy(), r) for f in frames]
+    np.testing.assert_allclose(ref, target_depth, atol=0.5e-3)  # planted as intended
+
+    report = check_motion(faulty, targets_for_motion(faulty))
+    s = _class(report, "hand-fingerboard")
+    assert s["ranges"] == [(frames.start, frames.stop)]
+    assert abs(s["max_mm"] - 1e3 * max(ref)) <= 0.5
+    assert s["worst_part"] == "left_index3"
+    assert not report.passed
+
+
+def test_bow_through_the_cello_body(clean):
+    frames = range(12, 16)
+    target_depth = 0.010
+    _, fk, layout, _ = _posed(clean)
+    bow_dir = clean.bow_dir.copy()
+    segs = [(layout.bow_start[i], layout.bow_end[i], layout.bow_radius[i])
+            for i in range(len(layout.bow_names))]
+    from elgar_phys.bow import bow_frame
+
+    def depth(d, frog) -> float:
+        R = bow_frame(d, GEOM.axis_up)
+        return max(_trimesh_capsule_depth(ALL, frog + R @ s0, frog + R @ s1, r)
+                   for s0, s1, r in segs)
+
+    for f in frames:
+        frog = fk.frog[f].numpy()
+        d0 = bow_dir[f]
+        axis = np.cross(d0, GEOM.axis_front)  # tilt the tip toward the body (+front)
+        axis /= np.linalg.norm(axis)
+
+        def tilted(angle, d0=d0, axis=axis):
+            rot = axis_angle_to_matrix(torch.as_tensor(axis * angle)).numpy()
+            return rot @ d0
+
+        lo, hi = 0.0, 0.5
+        if depth(tilted(hi), frog) < target_depth:
+            hi = -0.5
+        for _ in range(30):  # bisection on the tilt angle
+            mid = 0.5 * (lo + hi)
+            if depth(tilted(mid), frog) < target_depth:
+                lo = mid
+            else:
+                hi = mid
+        bow_dir[f] = tilted(0.5 * (lo + hi))
+    faulty = _copy(clean, bow_dir=bow_dir)
+    report = check_motion(faulty, targets_for_motion(faulty))
+    s = _class(report, "bow-cello")
+    assert s["ranges"] == [(frames.start, frames.stop)]
+    assert abs(s["max_mm"] - 10.0) <= 0.5
+    assert not report.passed
+
+
+def test_foot_under_the_floor(clean):
+    frames = range(20, 26)
+    target_depth = 0.008
+    body, _, layout, _ = _posed(clean)
+    cap = layout.capsule_names.index("left_foot")
+    ankle = skeleton.JOINT_INDEX["left_ankle"]
+    r = layout.capsule_radius[cap]
+    poses = clean.poses.copy()
+    rest = clean.poses[frames.start].reshape(55, 3)
+
+    def low(angle) -> float:
+        aa = rest.copy()
+        extra = axis_angle_to_matrix(torch.tensor([angle, 0.0, 0.0], dtype=torch.float64))
+        base = axis_angle_to_matrix(torch.as_tensor(aa[ankle]))
+        aa[ankle] = matrix_to_axis_angle(base @ extra).numpy()
+        out = body(torch.as_tensor(aa)[None], torch.as_tensor(clean.trans[:1]))
+        R, p = out.rotations[0, ankle].numpy(), out.joints[0, ankle].numpy()
+        a = p + R @ layout.capsule_start[cap]
+        b = p + R @ layout.capsule_end[cap]
+        return min(a[2], b[2]) - r, aa
+
+    lo, hi = 0.0, 0.8  # plantar flexion dips the toes
+    if low(hi)[0] > -target_depth:
+        hi = -0.8
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if low(mid)[0] > -target_depth:
+            lo = mid
+        else:
+            hi = mid
+    z, aa = low(0.5 * (lo + hi))
+    assert abs(z + target_depth) < 1e-5
+    for f in frames:
+        poses[f] = aa.reshape(-1)
+    faulty = _copy(clean, poses=poses)
+    report = check_motion(faulty, targets_for_motion(faulty))
+    s = _class(report, "feet-floor")
+    assert s["ranges"] == [(frames.start, frames.stop)]
+    assert abs(s["max_mm"] - 8.0) <= 0.5 and s["worst_part"] == "left_foot"
+    assert not report.passed
+
+
+def test_bow_on_the_wrong_string(clean):
+    frames = range(4, 12)  # D-string notes: put the bow on the G string instead
+    _, fk, _, _ = _posed(clean)
+    bow_dir = clean.bow_dir.copy()
+    for f in frames:
+        frog = fk.frog[f].numpy()
+        # The hair meets the G string where it met the D string (same distance from the bridge).
+        tip = frog + 0.75 * bow_dir[f]
+        d_near = GEOM.distance_to_string(np.linspace(frog, tip, 200))[:, D].argmin() / 199
+        along = np.linalg.norm(frog + d_near * 0.75 * bow_dir[f] - GEOM.bridge[D])
+        g_point = GEOM.bridge[1] + along * GEOM.string_direction[1]
+        g_point = g_point - GEOM.axis_front * (GEOM.string_radius[1] + 0.001)
+        d = g_point - frog
+        bow_dir[f] = d / np.linalg.norm(d)
+    faulty = _copy(clean, bow_dir=bow_dir)
+    report = check_motion(faulty, targets_for_motion(faulty))
+    assert report.events["string_mismatch"] == [(frames.start, frames.stop)]
+    # From the unmoved frog, a hair line through the G string runs on across the arch to the
+    # A string, which it passes closest: the check names A, the wrong string either way.
+    bowed = np.asarray(report.series["bow_string"])
+    assert np.all(bowed[frames.start:frames.stop] != D)
+    assert np.all(bowed[:frames.start] == np.asarray(clean.contact_string)[:frames.start])
+    assert report.summary["string_agreement"] < 0.85
+    assert not report.passed
+
+
+def test_finger_a_semitone_off(clean):
+    frames = range(20, 24)  # A string, index finger, B: the audio says C instead
+    targets = targets_for_motion(clean)
+    f0 = targets.f0_hz.copy()
+    f0[frames.start:frames.stop] *= 2.0 ** (1.0 / 12.0)
+    report = check_motion(clean, targets_from_f0(f0))
+    assert report.events["pitch_error"] == [(frames.start, frames.stop)]
+    clean_report = check_motion(clean, targets)
+    drop = clean_report.summary["implied_pitch_accuracy"] - report.summary[
+        "implied_pitch_accuracy"]
+    assert drop == pytest.approx(len(frames) / targets.voiced.sum(), abs=1e-9)

@@ -229,3 +229,23 @@ def test_two_hour_recording_costs_only_the_overlap(motion_path, two_hour_wav, tm
     assert json.loads(report.read_text())["summary"]["voiced_frames"] > 0.8 * FRAMES
     assert run["rss_kib"] < 1.5 * 1024**2  # the whole file decoded and tracked is far more
     assert run["seconds"] < 30.0  # CREPE and Viterbi over 2 hours would take minutes
+
+
+def test_folder_of_motions_checks_in_parallel(tmp_path, capsys):
+    """Several motions in one call, two worker processes; the JSON holds a report for each."""
+    import json
+    import shutil
+
+    from elgar_phys.cli import demo_motion_path, main
+
+    folder = tmp_path / "many"
+    folder.mkdir()
+    for name in ("a.npz", "b.npz"):
+        shutil.copyfile(demo_motion_path(), folder / name)
+    out = tmp_path / "r.json"
+    code = main(["check", str(folder), "--jobs", "2", "--no-mujoco", "--json", str(out)])
+    assert code == 0, capsys.readouterr().err
+    reports = json.loads(out.read_text())["reports"]
+    assert sorted(r["name"] for r in reports) == ["a.npz", "b.npz"]
+    assert all(r["passed"] for r in reports)
+    assert "2/2 motions pass" in capsys.readouterr().out

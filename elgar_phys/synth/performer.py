@@ -198,6 +198,8 @@ class PerformerWeights:
 
 @dataclass(frozen=True)
 class PerformerConfig:
+    """Solver settings and the geometry of a cellist's contacts (metres)."""
+
     fps: float = 30.0
     seated: SeatedPoseConfig = field(default_factory=SeatedPoseConfig)
     bow: BowGeometry = field(default_factory=BowGeometry)
@@ -208,8 +210,9 @@ class PerformerConfig:
     bow_lr_scale: float = 0.1
     sdf_refresh: int = 10
     sdf_max_dist: float = 0.06
-    # Fingertip pad: the playing tip sits this far above the string's surface (toward the bow
-    # side, away from the fingerboard), as do lower fingers left down behind it.
+    # The playing tip sits this far above the string's surface, on the side the fingers and
+    # the bow come from (-axis_front: the fingerboard lies at +axis_front), as do lower
+    # fingers left down behind it.
     fingertip_pad_m: float = 0.0005
     rest_lower_fingers: bool = True
     hover_m: float = 0.013  # higher fingers above the string

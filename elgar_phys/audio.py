@@ -11,7 +11,6 @@ that is used only.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import math
@@ -22,7 +21,6 @@ import sys
 import tempfile
 import types
 import warnings
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from fractions import Fraction
 from functools import lru_cache
@@ -31,6 +29,8 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import median_filter
 from scipy.signal import resample_poly
+
+from elgar_phys.native_io import native_stderr_muted
 
 PITCH_SR = 16000  # CREPE's sample rate; also the default decoding rate.
 CREPE_WINDOW = 1024  # CREPE's analysis window, samples at 16 kHz.
@@ -116,35 +116,11 @@ def _check_rate(native_sr: float, path: Path) -> None:
         raise _undecodable(path, f"implausible sample rate {native_sr:g} Hz in the header")
 
 
-@contextlib.contextmanager
-def _native_stderr_muted() -> Iterator[None]:
-    """Silence file descriptor 2 while libsndfile runs.
-
-    Its mpg123 decoder prints "Note: Illegal Audio-MPEG-Header ..." lines straight to fd 2 when
-    handed data that is not mp3, which would break the CLI's one-line error. The redirect is
-    process-wide, so it wraps the native calls only.
-    """
-    sys.stderr.flush()
-    try:
-        saved = os.dup(2)
-    except OSError:  # no fd 2 to mute
-        yield
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
-
-
 def _soundfile_duration_s(path: Path) -> float:
     import soundfile as sf
 
     try:
-        with _native_stderr_muted():
+        with native_stderr_muted():
             info = sf.info(str(path))
     except Exception as exc:
         raise _Undecodable(_soundfile_reason(exc)) from exc
@@ -157,7 +133,7 @@ def _read_soundfile(path: Path, max_seconds: float | None) -> tuple[np.ndarray, 
     import soundfile as sf
 
     try:
-        with _native_stderr_muted(), sf.SoundFile(str(path)) as fh:
+        with native_stderr_muted(), sf.SoundFile(str(path)) as fh:
             native_sr = int(fh.samplerate)
             limit = None if max_seconds is None else math.ceil(max_seconds * native_sr)
             sane = SANE_RATES[0] <= native_sr <= SANE_RATES[1]

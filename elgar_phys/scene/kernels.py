@@ -450,8 +450,9 @@ class MeshSDF:
     def num_meshes(self) -> int:
         return len(self._meshes)
 
-    def signed_distance_wp(self, points: wp.array) -> SDFResult:
-        """Warp-array query (recordable on a ``wp.Tape``); ``points`` is a (N,) vec3 array."""
+    def signed_distance_wp(self, points: wp.array, max_dist: float | None = None) -> SDFResult:
+        """Warp-array query (recordable on a ``wp.Tape``); ``points`` is a (N,) vec3 array.
+        ``max_dist`` overrides the instance's query radius for this call."""
         n = points.shape[0]
         grad = _needs_grad(points)
         out = SDFResult(
@@ -462,15 +463,16 @@ class MeshSDF:
         wp.launch(
             _sdf_kernel,
             dim=n,
-            inputs=[self._ids, points, self.max_dist, self.winding_accuracy],
+            inputs=[self._ids, points, self.max_dist if max_dist is None else float(max_dist),
+                    self.winding_accuracy],
             outputs=list(out),
             device=self.device,
         )
         return out
 
-    def signed_distance(self, points: np.ndarray) -> SDFResult:
+    def signed_distance(self, points: np.ndarray, max_dist: float | None = None) -> SDFResult:
         """Signed distance of (N, 3) points: returns sdf (N,), closest (N, 3), normal (N, 3)."""
-        return _to_numpy(self.signed_distance_wp(_vec3(points, "points", self.device)))
+        return _to_numpy(self.signed_distance_wp(_vec3(points, "points", self.device), max_dist))
 
     def capsule_signed_distance_wp(
         self, a: wp.array, b: wp.array, radius: wp.array, samples: int = 8
@@ -533,7 +535,10 @@ class MeshSDF:
         b = _as_points(b, "b").astype(np.float64)
         r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(a),))
         bound = 0.5 * np.linalg.norm(b - a, axis=1) + r
-        centre = np.asarray(self.signed_distance(0.5 * (a + b)).sdf, dtype=np.float64)
+        # The centre query reaches as far as the largest bounding sphere, so long and thick
+        # capsules can be culled too (their samples would each search that far).
+        reach = max(self.max_dist, float(bound.max(initial=0.0)))
+        centre = np.asarray(self.signed_distance(0.5 * (a + b), reach).sdf, dtype=np.float64)
         out = centre - bound
         near = np.flatnonzero(centre <= bound)
         if near.size:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 from pathlib import Path
 
 import warp as wp
+
+from elgar_phys.native_io import native_stderr_muted
 
 _initialized = False
 
@@ -33,7 +34,7 @@ def init_warp() -> None:
     if _has_cuda_driver():
         wp.init()
     else:
-        with _native_stderr_silenced():  # its "no CUDA driver" notice is expected here
+        with native_stderr_muted():  # its "no CUDA driver" notice is expected here
             wp.init()
     _initialized = True
 
@@ -42,22 +43,6 @@ def _has_cuda_driver() -> bool:
     import ctypes.util
 
     return ctypes.util.find_library("cuda") is not None or Path("/usr/lib/wsl/lib").exists()
-
-
-@contextlib.contextmanager
-def _native_stderr_silenced():
-    import sys
-
-    sys.stderr.flush()
-    saved = os.dup(2)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-        os.close(devnull)
 
 
 def default_device() -> str:

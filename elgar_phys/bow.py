@@ -1,7 +1,8 @@
 """The bow: dimensions, and where it sits given the right hand and a frog→tip direction.
 
 The bow line frog→tip is the line of the hair (the paper's bow-string distance is measured to
-it); the stick runs above the hair, tilted toward the fingerboard as cellists hold it.
+it); the stick runs above the hair on the side the caller names (the cello's
+`bow_stick_side`: off the strings, tilted toward the fingerboard).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ class BowGeometry:
 def bow_frame(bow_dir: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotations whose x axis is `bow_dir` and z axis the stick side.
 
-    The stick side is `up_hint` (the cello's axis toward the scroll) made orthogonal to the bow;
+    The stick side is `up_hint` (e.g. `CelloGeometry.bow_stick_side`) made orthogonal to the bow;
     a bow parallel to the hint falls back to world z, then world y.
     """
     x = np.asarray(bow_dir, dtype=np.float64)

@@ -204,6 +204,14 @@ class CelloGeometry:
         return _frozen(np.cross(self.axis_up, self.axis_side))
 
     @property
+    def bow_stick_side(self) -> np.ndarray:
+        """Where a bow's stick sits from its hair: off the strings, away from the body
+        (−axis_front), tilted 30° toward the fingerboard as cellists hold it."""
+        tilt = np.radians(30.0)
+        v = -np.cos(tilt) * self.axis_front + np.sin(tilt) * self.axis_up
+        return _frozen(v / np.linalg.norm(v))
+
+    @property
     def rotation(self) -> np.ndarray:
         """(3, 3) columns (axis_side, axis_front, axis_up): a right-handed instrument frame."""
         return np.stack([self.axis_side, self.axis_front, self.axis_up], -1)

@@ -285,7 +285,7 @@ def _check_motion(motion: Motion, targets: PlayingTargets | None = None,
     layout = primitive_layout(body)
     bow = None if motion.bow_dir is None else torch.as_tensor(motion.bow_dir)
     with torch.no_grad():
-        posed = pose_primitives(fk, layout, bow, geom.axis_up)
+        posed = pose_primitives(fk, layout, bow, geom.bow_stick_side)
     played = series.get("bow_string", np.full(motion.num_frames, -1))
     played = np.where(played >= 0, played, series.get("target_string", played))
     depths = penetration_by_class(posed, layout, played, geom)

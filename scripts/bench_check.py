@@ -139,7 +139,7 @@ def main() -> None:
         torch.set_num_threads(1)
         _, fk = motion_positions(m)
         layout = primitive_layout(BodyModel.from_betas(m.betas, dtype=torch.float64))
-        posed = pose_primitives(fk, layout, torch.as_tensor(m.bow_dir), geom.axis_up)
+        posed = pose_primitives(fk, layout, torch.as_tensor(m.bow_dir), geom.bow_stick_side)
         played = np.full(n, 3)
         kernels = best_of(lambda p=posed, lay=layout, s=played: penetration_by_class(
             p, lay, s, geom), args.repeat)

@@ -40,7 +40,7 @@ def _posed(m: Motion):
     with torch.no_grad():
         fk = body(m.rotation_matrices(), torch.as_tensor(m.trans), torch.as_tensor(m.bow_dir))
         layout = primitive_layout(body)
-        posed = pose_primitives(fk, layout, torch.as_tensor(m.bow_dir), GEOM.axis_up)
+        posed = pose_primitives(fk, layout, torch.as_tensor(m.bow_dir), GEOM.bow_stick_side)
     return body, fk, layout, posed
 
 
@@ -123,7 +123,7 @@ def test_bow_through_the_cello_body(clean):
     from elgar_phys.bow import bow_frame
 
     def depth(d, frog) -> float:
-        R = bow_frame(d, GEOM.axis_up)
+        R = bow_frame(d, GEOM.bow_stick_side)
         return max(_trimesh_capsule_depth(ALL, frog + R @ s0, frog + R @ s1, r)
                    for s0, s1, r in segs)
 

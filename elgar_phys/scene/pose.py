@@ -89,7 +89,7 @@ def motion_qpos(motion: Motion, model: mujoco.MjModel, body: BodyModel | None = 
         qpos[:, b:b + 3] = PARKED_BOW_POS
         qpos[:, b + 3] = 1.0
     else:
-        frame = bow_frame(motion.bow_dir, cello.axis_up)
+        frame = bow_frame(motion.bow_dir, cello.bow_stick_side)
         qpos[:, b:b + 3] = fk.frog.numpy()
         qpos[:, b + 3:b + 7] = matrix_to_quaternion(torch.as_tensor(frame)).numpy()
     return qpos

@@ -30,6 +30,7 @@ import numpy as np
 from scipy.ndimage import median_filter
 from scipy.signal import resample_poly
 
+from elgar_phys.metrics import cents  # noqa: F401  (one definition, re-exported)
 from elgar_phys.native_io import native_stderr_muted
 
 PITCH_SR = 16000  # CREPE's sample rate; also the default decoding rate.
@@ -247,15 +248,6 @@ def audio_sha256(path: str | os.PathLike) -> str:
     except OSError as err:
         raise AudioError(f"cannot read audio file: {path} ({err.strerror or err})") from err
     return digest.hexdigest()
-
-
-def cents(f: np.ndarray | float, ref: np.ndarray | float) -> np.ndarray:
-    """Interval from `ref` to `f` in cents; NaN where either is not a positive frequency."""
-    f = np.asarray(f, dtype=np.float64)
-    ref = np.asarray(ref, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = 1200.0 * np.log2(f / ref)
-    return np.where((f > 0) & (ref > 0), out, np.nan)
 
 
 # ---------------------------------------------------------------------------------------------

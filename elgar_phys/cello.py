@@ -23,6 +23,8 @@ import numpy as np
 import trimesh
 from scipy.interpolate import PchipInterpolator
 
+from elgar_phys.metrics import cents  # noqa: F401  (one definition, re-exported)
+
 STRING_NAMES = ("C", "G", "D", "A")
 N_STRINGS = len(STRING_NAMES)
 
@@ -71,11 +73,6 @@ def _frozen(arr: np.ndarray) -> np.ndarray:
     arr = np.array(arr, dtype=np.float64)
     arr.flags.writeable = False
     return arr
-
-
-def cents(f_hz: np.ndarray | float, ref_hz: np.ndarray | float) -> np.ndarray:
-    """Interval from `ref_hz` to `f_hz` in cents (1200 per octave)."""
-    return 1200.0 * np.log2(np.asarray(f_hz, dtype=np.float64) / np.asarray(ref_hz, np.float64))
 
 
 class BodyFrame(NamedTuple):

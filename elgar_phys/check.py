@@ -17,12 +17,13 @@ import numpy as np
 import torch
 
 from elgar_phys import metrics
+from elgar_phys.bow import BowGeometry
 from elgar_phys.cello import CelloGeometry, default_cello
 from elgar_phys.kinematics import BodyModel
 from elgar_phys.motion import Motion
 from elgar_phys.targets import PlayingTargets
 
-A_STRING = 3
+A_STRING = metrics.A_STRING
 
 
 @dataclass
@@ -211,7 +212,7 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
         summary["fingertip_contact_ratio"] = metrics.contact_ratio(
             tip_to_string, stopped, config.fingertip_contact_m)
         if hair_dist is not None:
-            hair_half = 0.001
+            hair_half = BowGeometry().hair_thickness / 2
             limit = np.asarray(geom.string_radius)[s] + hair_half + config.bow_contact_tolerance_m
             summary["bow_contact_ratio"] = metrics.contact_ratio(
                 hair_dist[rows, s] - limit, has, 0.0)
@@ -225,7 +226,8 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
         ref = metrics.bow_changes(reference.frog[:n], bridge_a)
         bf = metrics.bf1(pred, ref, config.bow_change_tolerance_frames)
         summary["bf1"] = bf.f1
-        summary["bcs"] = metrics.bcs(pos.frog[:n], reference.frog[:n], bridge_a, 0.75)
+        summary["bcs"] = metrics.bcs(pos.frog[:n], reference.frog[:n], bridge_a,
+                                     BowGeometry().length)
     return summary, series
 
 

@@ -12,9 +12,10 @@ samples themselves aside: 115 MB for 30 minutes at 16 kHz).
 
 from __future__ import annotations
 
+import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
@@ -23,6 +24,7 @@ import torch
 
 from elgar_phys.checkpoint import CheckpointError, LoadedModel, load_checkpoint
 from elgar_phys.errors import UsageError
+from elgar_phys.guidance import GuidanceConfig
 from elgar_phys.motion import Motion
 
 MODELS_ENV = "ELGAR_PHYS_MODELS"  # folder of named trained models (--config NAME)
@@ -43,10 +45,16 @@ class GenerateConfig:
     device: str = "cpu"
     chunk_windows: int = 256  # windows held in memory at once (long audio)
     batch_windows: int = 64  # windows per forward pass
+    # With refine: physics guidance of the sampler, then at most `refine_steps` L-BFGS steps of
+    # post-hoc projection (elgar_phys.refine; 0: none).
+    guide: GuidanceConfig = field(default_factory=GuidanceConfig)
+    refine_steps: int = 20
 
     def __post_init__(self) -> None:
         if self.steps < 1:
             raise UsageError("--steps must be at least 1")
+        if self.refine_steps < 0:
+            raise UsageError("--refine-steps must be at least 0")
         if not np.isfinite(self.guidance) or self.guidance < 0:
             raise UsageError("--guidance must be a number >= 0")
 
@@ -125,9 +133,11 @@ def input_features(spec, audio: str | Path | None = None, features: str | Path |
 # --- sampling -------------------------------------------------------------------------------
 
 def sample_motion_vectors(model: LoadedModel, features: np.ndarray, config: GenerateConfig,
-                          progress: Callable[[int, int], None] | None = None) -> torch.Tensor:
+                          progress: Callable[[int, int], None] | None = None,
+                          chunk_guidance=None) -> torch.Tensor:
     """(T, 309) raw model vectors for (T, F) raw features (any T: the long-form sampler pads
-    a short input to one window and takes long ones in chunks of windows)."""
+    a short input to one window and takes long ones in chunks of windows). `chunk_guidance`:
+    see `sample_long` (`sampling_guidance` builds the physics one)."""
     from elgar_phys.model.longform import sample_long
 
     device = torch.device(config.device)
@@ -141,8 +151,20 @@ def sample_motion_vectors(model: LoadedModel, features: np.ndarray, config: Gene
                         overlap=min(config.overlap, window - 1), steps=config.steps,
                         guidance=config.guidance, generator=g,
                         chunk_windows=config.chunk_windows, batch_windows=config.batch_windows,
-                        progress=progress)
+                        progress=progress, chunk_guidance=chunk_guidance)
     return model.motion_normalizer.denormalize(x.float()).cpu()
+
+
+def sampling_guidance(model: LoadedModel, targets, config: GenerateConfig):
+    """The physics guidance (`elgar_phys.guidance.SamplingGuidance`) of a sample towards
+    PlayingTargets `targets` of the whole clip; None when `config.guide` is off."""
+    if not config.guide.active:
+        return None
+    from elgar_phys.guidance import SamplingGuidance
+
+    timesteps = model.diffusion.ddim_timesteps(config.steps)
+    return SamplingGuidance(config.guide, targets, model.motion_normalizer, timesteps,
+                            model.diffusion.num_steps, device=config.device)
 
 
 def resting_motion(num_frames: int, fps: float) -> Motion:
@@ -187,8 +209,13 @@ class Generation:
     motion: Motion
     targets: object | None  # elgar_phys.targets.PlayingTargets from the features' f0
     resting: bool  # no playing found: the performer at rest instead of a sample
-    before_refine: Motion | None = None  # the sample, when `refine` changed it
+    before_refine: Motion | None = None  # the sample (guided, if so) before the projection
     refine_info: object | None = None  # elgar_phys.refine.RefineInfo
+    guidance: object | None = None  # elgar_phys.guidance.SamplingGuidance, when sampling was
+    # guided (its calls and seconds)
+    # Wall seconds: model (loading), features, sampling (guidance included), targets (and the
+    # audio's hash), refine (post-hoc).
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 def generate(audio: str | Path | None = None, features: str | Path | np.ndarray | None = None,
@@ -200,7 +227,8 @@ def generate(audio: str | Path | None = None, features: str | Path | np.ndarray 
 
     `features` is a (T, F) array or a `.npy` file of raw features in the checkpoint's feature
     spec. Audio without playing (under 2 % voiced frames: silence, noise) gives the resting
-    performer and a warning instead of a sample. `refine` runs elgar_phys.refine on the result.
+    performer and a warning instead of a sample. `refine`: physics guidance of the sampler, then
+    the post-hoc projection of elgar_phys.refine (`GenerateConfig.guide`, `refine_steps`).
     """
     return generate_detailed(audio, features, checkpoint, GenerateConfig(
         seed=seed, guidance=guidance, steps=steps, overlap=overlap, device=device),
@@ -214,13 +242,25 @@ def generate_detailed(audio: str | Path | None = None,
                       warn: Callable[[str], None] | None = None,
                       progress: Callable[[str, int, int], None] | None = None) -> Generation:
     """`generate` with what happened on the way; `progress(stage, done, total)` for
-    "features" blocks and "sampling" windows."""
+    "features" blocks and "sampling" windows. `refine`: physics guidance of the sampler
+    (`config.guide`, where the features give f0) and the post-hoc projection
+    (`config.refine_steps`)."""
     config = config or GenerateConfig()
+    timings: dict[str, float] = {}
+    clock = time.perf_counter()
+
+    def lap(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        timings[name] = timings.get(name, 0.0) + now - clock
+        clock = now
+
     warn = warn or (lambda msg: warnings.warn(msg, stacklevel=3))
     stage = (lambda name: None) if progress is None else (
         lambda name: lambda done, total: progress(name, done, total))
     model = checkpoint if isinstance(checkpoint, LoadedModel) else load_checkpoint(
         resolve_checkpoint(checkpoint), config.device)
+    lap("model")
     spec = model.feature_spec
     if isinstance(features, np.ndarray):
         feats = np.asarray(features, dtype=np.float32)
@@ -230,6 +270,8 @@ def generate_detailed(audio: str | Path | None = None,
         feats = input_features(spec, audio, features, config.device, stage("features"))
     pitch = f0_from_features(feats, spec)
     resting = pitch is not None and pitch[1].mean() < MIN_VOICED_SHARE
+    lap("features")
+    guide = None
     if resting:
         warn(f"no playing found in the recording ({pitch[1].mean():.1%} voiced frames): "
              "writing the performer at rest")
@@ -237,8 +279,13 @@ def generate_detailed(audio: str | Path | None = None,
     else:
         from elgar_phys.motion import from_model_vector
 
-        vectors = sample_motion_vectors(model, feats, config, stage("sampling"))
+        if refine and pitch is not None:
+            from elgar_phys.targets import targets_from_f0
+
+            guide = sampling_guidance(model, targets_from_f0(*pitch), config)
+        vectors = sample_motion_vectors(model, feats, config, stage("sampling"), guide)
         motion = from_model_vector(vectors, fps=spec.fps)
+    lap("sampling")
     targets = None
     if pitch is not None:
         motion, targets = with_targets(motion, *pitch)
@@ -246,12 +293,19 @@ def generate_detailed(audio: str | Path | None = None,
         from elgar_phys.audio import audio_sha256
 
         motion = replace(motion, audio_sha256=audio_sha256(audio))
-    result = Generation(motion, targets, resting)
-    if refine:
+    lap("targets")
+    result = Generation(motion, targets, resting, guidance=guide, timings=timings)
+    if refine and config.refine_steps > 0:
+        from elgar_phys.objective import ObjectiveConfig
         from elgar_phys.refine import RefineConfig, refine_motion
 
-        refined, info = refine_motion(motion, targets, RefineConfig(device=config.device))
-        result = Generation(refined, targets, resting, motion, info)
+        # Short: tangent-plane SDF costs between exact queries, one check at the end.
+        refined, info = refine_motion(motion, targets, RefineConfig(
+            steps=config.refine_steps, min_steps=config.refine_steps,
+            check_every=config.refine_steps, objective=ObjectiveConfig(sdf_mode="linear"),
+            device=config.device))
+        lap("refine")
+        result = Generation(refined, targets, resting, motion, info, guide, timings)
     return result
 
 

@@ -6,6 +6,15 @@ The built-in demo performance is tiled back and forth to the requested length an
 targets are shifted a semitone up on every other note, so the left hand has work to do in every
 stopped note; each mode then runs exactly `--steps` L-BFGS iterations (no early stop). Kernel
 compilation and imports are excluded (one warm-up refinement of a second first).
+
+    python scripts/bench_refine.py --generate [--audio demo PATH ...] [--max-seconds 20]
+
+`generate --refine` against plain generation with the shipped model (or `--checkpoint`), in one
+run per recording: plain, post-hoc projection only (`--no-guide`), guided sampling + post-hoc
+projection, and guided sampling alone (`--refine-steps 0`). Features are computed once and cut
+to `--max-seconds`; their time counts towards generation. Prints the check's figures (without
+MuJoCo) and the objective per frame of each result, the time of each part, and what guidance
+and projection add to the plain generation time (the target: at most 50 %).
 """
 
 from __future__ import annotations
@@ -41,13 +50,117 @@ def shifted_targets(m: Motion):
     return targets_from_f0(f0)
 
 
+def _generate_modes(args) -> dict[str, dict]:
+    """GenerateConfig overrides and the refine flag of each compared mode."""
+    from elgar_phys.guidance import GuidanceConfig
+
+    guide = GuidanceConfig(**{k: v for k, v in (
+        ("strength", args.guide_strength), ("schedule", args.guide_schedule),
+        ("start", args.guide_start), ("every", args.guide_every),
+        ("max_norm", args.guide_max_norm)) if v is not None})
+    steps = {} if args.refine_steps is None else {"refine_steps": args.refine_steps}
+    return {"plain": {"refine": False, "config": {}},
+            "post-hoc only": {"refine": True,
+                              "config": {"guide": GuidanceConfig(enabled=False), **steps}},
+            "guided + post-hoc": {"refine": True, "config": {"guide": guide, **steps}},
+            "guided only": {"refine": True, "config": {"guide": guide, "refine_steps": 0}}}
+
+
+def _figures(motion: Motion, targets) -> dict[str, float]:
+    from elgar_phys.check import CheckConfig, check_motion
+    from elgar_phys.objective import PhysicsObjective
+
+    report = check_motion(motion, targets, config=CheckConfig(with_mujoco=False))
+    s = report.summary
+    worst = max(report.classes.values(), key=lambda c: c["max_mm"])
+    with torch.no_grad():
+        from elgar_phys.motion import to_model_vector
+
+        total = PhysicsObjective()(to_model_vector(motion).float(), targets, refresh=True)
+    return {"fcd": s["fcd_mm"], "bsd": s["bsd_mm"], "pitch": s["implied_pitch_accuracy"],
+            "string": s["string_agreement"], "pen_mm": worst["max_mm"],
+            "pen_frames": max(c["frame_ratio"] for c in report.classes.values()),
+            "jerk": s["jerk_m_s3"], "fails": len(report.failures),
+            "objective": float(total["total"])}
+
+
+def bench_generate(args) -> None:
+    """Plain generation vs the refine modes, one recording after another."""
+    from elgar_phys import generate as gen
+    from elgar_phys.checkpoint import load_checkpoint
+
+    model = load_checkpoint(gen.resolve_checkpoint(args.checkpoint), "cpu")
+    spec = model.feature_spec
+    modes = _generate_modes(args)
+    # One-off costs left out of every row: CREPE's load, the refinement SDFs and warp kernels.
+    tic = time.perf_counter()
+    gen.input_features(spec, None)
+    warm = tiled_demo(30)
+    refine_motion(warm, shifted_targets(warm), RefineConfig(steps=5, stop_when_passing=False))
+    print(f"one-off warm-up (CREPE, SDFs, kernels, left out): {time.perf_counter() - tic:.1f} s")
+    print(f"{args.threads} torch thread(s), DDIM {args.ddim_steps}, seed {args.seed}; guided: "
+          f"{modes['guided + post-hoc']['config']['guide']}")
+    for audio in args.audio:
+        path = None if audio == "demo" else audio
+        tic = time.perf_counter()
+        feats = gen.input_features(spec, path)
+        full_s = len(feats) / spec.fps
+        feats = feats[: int(round(args.max_seconds * spec.fps))]
+        features_s = (time.perf_counter() - tic) * len(feats) / spec.fps / full_s
+        print(f"\n{audio}: {len(feats) / spec.fps:.1f} s (features {features_s:.2f} s, "
+              f"scaled from {full_s:.1f} s)")
+        print(f"{'mode':<18} {'sample s':>8} {'guide s':>7} {'targets s':>9} {'refine s':>8} "
+              f"{'+ % gen':>7} {'+ % wall':>8} {'FCD mm':>7} {'BSD mm':>7} {'pitch':>6} "
+              f"{'string':>6} {'pen mm':>7} {'pen fr':>6} {'jerk':>6} {'fails':>5} "
+              f"{'objective':>9}")
+        plain_s = plain_sampling = None
+        for name, mode in modes.items():
+            config = gen.GenerateConfig(seed=args.seed, steps=args.ddim_steps, **mode["config"])
+            r = gen.generate_detailed(features=feats, checkpoint=model, config=config,
+                                      refine=mode["refine"])
+            t = r.timings
+            guide_s = r.guidance.seconds if r.guidance is not None else 0.0
+            refine_s = t.get("refine", 0.0)
+            if plain_s is None:
+                plain_s = features_s + t["sampling"] + t["targets"]
+                plain_sampling = t["sampling"]
+            # What refinement adds: the guidance's own gradient passes and the projection; and
+            # as wall time, the sampling's growth over the plain run (noisier on a busy machine).
+            added = 100.0 * (guide_s + refine_s) / plain_s
+            wall = 100.0 * (t["sampling"] - plain_sampling + refine_s) / plain_s
+            f = _figures(r.motion, r.targets)
+            print(f"{name:<18} {t['sampling']:8.2f} {guide_s:7.2f} {t['targets']:9.2f} "
+                  f"{refine_s:8.2f} {added:7.0f} {wall:8.0f} {f['fcd']:7.2f} {f['bsd']:7.2f} "
+                  f"{f['pitch']:6.1%} {f['string']:6.1%} {f['pen_mm']:7.1f} "
+                  f"{f['pen_frames']:6.1%} {f['jerk']:6.1f} {f['fails']:5d} "
+                  f"{f['objective']:9.1f}", flush=True)
+        print(f"plain generation: {plain_s:.2f} s (features + sampling + targets)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--steps", type=int, default=40)
     ap.add_argument("--threads", type=int, default=1)
+    g = ap.add_argument_group("--generate: generate --refine against plain generation")
+    g.add_argument("--generate", action="store_true")
+    g.add_argument("--audio", nargs="+", default=["demo"],
+                   help="recordings; demo = the shipped one")
+    g.add_argument("--max-seconds", type=float, default=20.0)
+    g.add_argument("--checkpoint", default=None)
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--ddim-steps", type=int, default=50)
+    g.add_argument("--refine-steps", type=int, default=None)
+    g.add_argument("--guide-strength", type=float, default=None)
+    g.add_argument("--guide-schedule", default=None)
+    g.add_argument("--guide-start", type=float, default=None)
+    g.add_argument("--guide-every", type=int, default=None)
+    g.add_argument("--guide-max-norm", type=float, default=None)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    if args.generate:
+        bench_generate(args)
+        return
     warm = tiled_demo(30)
     refine_motion(warm, shifted_targets(warm), RefineConfig(steps=5, stop_when_passing=False))
     m = tiled_demo(int(round(args.seconds * 30)))

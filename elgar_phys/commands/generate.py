@@ -26,31 +26,55 @@ def _run(args: argparse.Namespace) -> int:
                 raise UsageError(f"{out}: refusing to overwrite an input file")
     if args.audio is not None and args.features is not None:
         raise UsageError("give AUDIO or --features, not both")
-    if args.refine:
-        from elgar_phys.generate import _refine_module
-
-        _refine_module()  # fail before sampling when refinement is unavailable
     from elgar_phys.generate import GenerateConfig, generate_detailed
 
-    checkpoint = resolve_checkpoint(args.checkpoint, args.config)
     config = GenerateConfig(seed=args.seed, guidance=args.guidance, steps=args.steps,
-                            device=args.device)
+                            device=args.device, **_refine_options(args))
+    checkpoint = resolve_checkpoint(args.checkpoint, args.config)
     with _Progress() as progress:
         result = generate_detailed(args.audio, args.features, checkpoint, config,
                                    refine=args.refine, warn=_warn, progress=progress)
     motion = result.motion
     save_motion(motion, out)
     print(f"wrote {out}: {motion.num_frames} frames ({motion.duration_s:.1f} s)")
+    t = result.timings
+    if result.guidance is not None:
+        g = result.guidance
+        print(f"guided sampling: {g.calls} objective gradients ({g.seconds:.1f} s of "
+              f"{t.get('sampling', 0.0):.1f} s sampling)")
     if result.refine_info is not None:
         info = result.refine_info
         print(f"refined in {info.steps} steps ({info.seconds:.1f} s)")
     if not args.no_check:
         if result.before_refine is not None:
-            print("before refinement:")
+            print("guided sample, before the projection:" if result.guidance is not None
+                  else "before refinement:")
             print(check_summary(result.before_refine, out.name))
             print("after refinement:")
         print(check_summary(motion, out.name))
     return 0
+
+
+_GUIDE_FLAGS = {"guide_strength": "strength", "guide_schedule": "schedule",
+                "guide_start": "start", "guide_every": "every", "guide_max_norm": "max_norm"}
+
+
+def _refine_options(args: argparse.Namespace) -> dict:
+    """GenerateConfig's guide and refine_steps from the --guide-* and --refine-steps flags."""
+    from elgar_phys.guidance import GuidanceConfig
+
+    given = {field: getattr(args, flag) for flag, field in _GUIDE_FLAGS.items()
+             if getattr(args, flag) is not None}
+    if not args.refine:
+        if given or args.no_guide or args.refine_steps is not None:
+            raise UsageError("--guide-*, --no-guide and --refine-steps need --refine")
+        return {}
+    if args.no_guide and given:
+        raise UsageError("--no-guide contradicts --guide-*")
+    options = {"guide": GuidanceConfig(enabled=not args.no_guide, **given)}
+    if args.refine_steps is not None:
+        options["refine_steps"] = args.refine_steps
+    return options
 
 
 def _warn(message: str) -> None:
@@ -79,6 +103,9 @@ class _Progress:
 
 
 def register(subparsers) -> None:
+    from elgar_phys.generate import GenerateConfig
+    from elgar_phys.guidance import GuidanceConfig
+
     p = subparsers.add_parser(
         "generate", help="generate the performer's motion for a cello recording",
         description="With no AUDIO, the shipped demo recording is used.")
@@ -96,6 +123,26 @@ def register(subparsers) -> None:
                    help="precomputed (T, F) features .npy instead of audio")
     p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
     p.add_argument("--refine", action="store_true",
-                   help="physics refinement of the result (elgar_phys.refine)")
+                   help="physics guidance of the sampler, then a short post-hoc projection "
+                        "(elgar_phys.guidance, elgar_phys.refine)")
+    d = GuidanceConfig()
+    g = p.add_argument_group("with --refine")
+    g.add_argument("--guide-strength", metavar="S", type=float, default=None,
+                   help="step per unit gradient of the objective (weighted mm², normalised "
+                        f"motion), 0 = unguided (default {d.strength:g})")
+    g.add_argument("--guide-schedule", metavar="NAME", default=None,
+                   help="constant | linear | cosine over the diffusion time "
+                        f"(default {d.schedule})")
+    g.add_argument("--guide-start", metavar="F", type=float, default=None,
+                   help=f"guide below this fraction of the diffusion time (default {d.start:g})")
+    g.add_argument("--guide-every", metavar="K", type=int, default=None,
+                   help=f"guide every k-th of those steps (default {d.every})")
+    g.add_argument("--guide-max-norm", metavar="N", type=float, default=None,
+                   help=f"cap on each frame's guidance step (default {d.max_norm:g})")
+    g.add_argument("--no-guide", action="store_true",
+                   help="no guidance: the post-hoc projection only")
+    g.add_argument("--refine-steps", metavar="N", type=int, default=None,
+                   help=f"post-hoc L-BFGS steps, 0 = none (default "
+                        f"{GenerateConfig.refine_steps})")
     p.add_argument("--no-check", action="store_true", help="skip the check summary")
     p.set_defaults(func=_run)

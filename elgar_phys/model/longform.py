@@ -14,16 +14,26 @@ Memory: windows are sampled in chunks of `chunk_windows` (the model sees `batch_
 time). Frames that every window covering them has seen are final; the next chunk starts with
 the windows that reach past them and in-paints those final frames as known, so a 30-minute
 input needs the memory of one chunk, not of the whole recording.
+
+Guidance: `x0_guidance` steps every chunk's fused x̂0 with one callable; `chunk_guidance` is a
+factory called once per chunk with the chunk's place in the clip (first frame, timeline
+length), so costs that depend on where the frames lie (the audio's targets) can be given the
+right frames. Timelines run past the clip's end by up to a window on padded features.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import torch
 
 from elgar_phys.model.denoiser import Denoiser
 from elgar_phys.model.diffusion import Diffusion, X0Guidance
+
+# (first frame of a chunk's timeline in the clip, timeline length) -> that chunk's x0 guidance
+# (None: leave the chunk unguided).
+ChunkGuidance = Callable[[int, int], X0Guidance | None]
 
 
 def window_starts(num_frames: int, window: int, hop: int) -> list[int]:
@@ -76,13 +86,16 @@ def sample_long(model: Denoiser, diffusion: Diffusion, features: torch.Tensor,
                 window: int = 150, overlap: int = 120, steps: int = 50, guidance: float = 2.0,
                 eta: float = 0.0, generator: torch.Generator | None = None,
                 x0_guidance: X0Guidance | None = None, x0_guidance_scale: float = 1.0,
-                chunk_windows: int = 256, batch_windows: int = 64, progress=None
-                ) -> torch.Tensor:
+                chunk_windows: int = 256, batch_windows: int = 64, progress=None,
+                chunk_guidance: ChunkGuidance | None = None) -> torch.Tensor:
     """(T, motion_dim) normalised motion for (T, audio_dim) normalised features, any T >= 1.
 
-    x0_guidance, when given, sees each chunk's fused timeline (1, L, motion_dim) at every step.
+    x0_guidance, when given, sees each chunk's fused timeline (1, L, motion_dim) at every step;
+    chunk_guidance(first_frame, L) instead gives each chunk its own (see the module's notes).
     `progress(done_windows, total_windows)` is called after each chunk.
     """
+    if x0_guidance is not None and chunk_guidance is not None:
+        raise ValueError("give x0_guidance or chunk_guidance, not both")
     if features.ndim != 2:
         raise ValueError(f"features must be (T, A), got {tuple(features.shape)}")
     if not 0 <= overlap < window:
@@ -107,9 +120,10 @@ def sample_long(model: Denoiser, diffusion: Diffusion, features: torch.Tensor,
         while True:
             chunk = starts[first:first + chunk_windows]
             done = first + len(chunk)
+            guide = x0_guidance if chunk_guidance is None else chunk_guidance(
+                chunk[0], chunk[-1] - chunk[0] + window)
             _sample_chunk(model, diffusion, feats, out, chunk, window, overlap, steps, guidance,
-                          eta, generator, x0_guidance, x0_guidance_scale, batch_windows,
-                          known_end)
+                          eta, generator, guide, x0_guidance_scale, batch_windows, known_end)
             if progress is not None:
                 progress(done, len(starts))
             if done >= len(starts):

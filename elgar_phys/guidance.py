@@ -1,0 +1,147 @@
+"""Physics guidance of long-form sampling: each step's fused x̂0 moved against the objective.
+
+`SamplingGuidance` is the `chunk_guidance` factory of `elgar_phys.model.longform.sample_long`:
+for a chunk whose timeline starts at clip frame `start` and runs `length` frames, it cuts the
+audio's playing targets to those frames (frames past the clip have none) and returns the
+callable that the DDIM loop steps x̂0 with. The step is a plain gradient step on the objective
+summed over frames (weighted mm², so it does not depend on how long a chunk is) wrt the
+normalised x̂0: strength × schedule weight × gradient, each frame's step capped in norm (the
+objective is stiff near contact, and early x̂0 are far off). Only steps below `start` of the
+diffusion time are guided, and of those every `every`-th counted back from the last (which
+writes the sample itself); that bounds the cost at one FK, objective and gradient pass over the
+timeline per guided step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from elgar_phys.errors import UsageError
+
+if TYPE_CHECKING:
+    from elgar_phys.model.diffusion import X0Guidance
+    from elgar_phys.objective import ObjectiveConfig, PhysicsObjective
+    from elgar_phys.targets import PlayingTargets
+
+SCHEDULES = ("constant", "linear", "cosine")
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """Guidance during sampling (`generate --refine`); `enabled=False` leaves only the post-hoc
+    projection. Defaults keep the guided steps to the last third of sampling, every other step
+    (see scripts/bench_refine.py --generate for what they cost and gain)."""
+
+    enabled: bool = True
+    # Step per unit gradient of the frame-summed objective (weighted mm²) in normalised units.
+    # The shipped model's unguided samples (~20 mm off the contact points) get a median frame
+    # step of ~0.2 from it, before the schedule's weight.
+    strength: float = 1e-5
+    schedule: str = "linear"  # constant, linear or cosine in the diffusion time (refine.py)
+    start: float = 0.35  # guide only below this fraction of the diffusion time
+    max_norm: float = 0.5  # cap on each frame's step (norm over its 309 normalised components)
+    every: int = 2  # guide every k-th eligible step, counted back from the last
+    # Default: elgar_phys.objective's, with tangent-plane SDF costs (the active set is
+    # re-selected by an exact query at every guided step, so they are exact there too).
+    objective: ObjectiveConfig | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.strength) and self.strength >= 0):
+            raise UsageError("--guide-strength must be a number >= 0")
+        if self.schedule not in SCHEDULES:
+            raise UsageError(f"--guide-schedule must be one of {', '.join(SCHEDULES)}, "
+                             f"not {self.schedule!r}")
+        if not (math.isfinite(self.start) and 0 < self.start <= 1):
+            raise UsageError("--guide-start must be in (0, 1]")
+        if not (math.isfinite(self.max_norm) and self.max_norm > 0):
+            raise UsageError("--guide-max-norm must be a number > 0")
+        if self.every < 1:
+            raise UsageError("--guide-every must be at least 1")
+
+    @property
+    def active(self) -> bool:
+        return self.enabled and self.strength > 0
+
+    def step_weights(self, timesteps: list[int], total_steps: int) -> list[float]:
+        """Weight per DDIM step (timesteps descending, as the sampler runs them); 0 = unguided."""
+        from elgar_phys.refine import guidance_weight
+
+        if not self.active:
+            return [0.0] * len(timesteps)
+        w = guidance_weight(torch.tensor(timesteps), self.schedule, total_steps,
+                            self.start).tolist()
+        last = len(timesteps) - 1
+        return [wi if (last - i) % self.every == 0 else 0.0 for i, wi in enumerate(w)]
+
+
+def targets_window(targets: PlayingTargets, start: int, length: int) -> PlayingTargets:
+    """The targets of clip frames start .. start + length − 1; frames past the clip are
+    unvoiced and have no candidate."""
+    cut = replace(targets, f0_hz=targets.f0_hz[start:], voiced=targets.voiced[start:],
+                  candidates=targets.candidates[start:], fractions=targets.fractions[start:],
+                  mask=targets.mask[start:])
+    cand, mask, frac = cut.candidates_on(length)
+    n = min(length, cut.num_frames)
+    f0, voiced = np.zeros(length), np.zeros(length, dtype=bool)
+    f0[:n], voiced[:n] = cut.f0_hz[:n], cut.voiced[:n]
+    return replace(cut, f0_hz=f0, voiced=voiced, candidates=cand, fractions=frac, mask=mask)
+
+
+class SamplingGuidance:
+    """`chunk_guidance` factory for `sample_long`: per chunk, the x̂0 gradient of the physics
+    objective on that chunk's frames of `targets`.
+
+    `timesteps` are the sampler's DDIM timesteps (`Diffusion.ddim_timesteps(steps)`): the DDIM
+    loop passes a step index, the schedule needs the diffusion time. `calls` and `seconds`
+    count the gradient passes and the time they took.
+    """
+
+    def __init__(self, config: GuidanceConfig, targets: PlayingTargets, normalizer,
+                 timesteps: list[int], total_steps: int,
+                 objective: PhysicsObjective | None = None, device: str = "cpu"):
+        if objective is None:
+            from elgar_phys.objective import ObjectiveConfig, PhysicsObjective
+
+            objective = PhysicsObjective(
+                config=config.objective or ObjectiveConfig(sdf_mode="linear"), device=device)
+        self.config, self.targets, self.normalizer = config, targets, normalizer
+        self.objective = objective
+        self.weights = config.step_weights(list(timesteps), total_steps)
+        self.calls = 0
+        self.seconds = 0.0
+
+    def __call__(self, start: int, length: int) -> X0Guidance | None:
+        if not any(self.weights):
+            return None
+        targets = targets_window(self.targets, start, length)
+
+        def grad(x0_hat: torch.Tensor, i: int) -> torch.Tensor:
+            w = self.weights[i]
+            if w == 0.0:
+                return torch.zeros_like(x0_hat)
+            tic = time.perf_counter()
+            step = self.step(x0_hat, targets)
+            self.calls += 1
+            self.seconds += time.perf_counter() - tic
+            return w * step
+
+        return grad
+
+    def step(self, x0_hat: torch.Tensor, targets: PlayingTargets) -> torch.Tensor:
+        """strength × ∇ of the frame-summed objective wrt normalised (1, L, D) x̂0, each frame's
+        row capped at `max_norm`."""
+        with torch.enable_grad():
+            xn = x0_hat.detach().requires_grad_(True)
+            raw = self.normalizer.denormalize(xn)
+            frames = raw.shape[-2]
+            total = self.objective(raw, targets, refresh=True)["total"] * frames
+            (g,) = torch.autograd.grad(total, xn)
+        g = self.config.strength * g
+        norm = g.norm(dim=-1, keepdim=True).clamp_min(1e-30)
+        return g * (self.config.max_norm / norm).clamp(max=1.0)

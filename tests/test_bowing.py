@@ -125,8 +125,9 @@ def _travel(pp, k):
 def test_long_and_loud_notes_take_more_bow():
     # Rests between the notes set the bow free, so each stroke gets the bow it asks for.
     rest = (None, 1, "", -1)
-    score = _notes((57, 1, "mf", -1), rest, (57, 2, "mf", -1), rest, (57, 1, "pp", -1), rest,
-                   (57, 1, "ff", -1))
+    # On the D string: the A string's hair is narrowed (BowingConfig.string_range).
+    score = _notes((50, 1, "mf", -1), rest, (50, 2, "mf", -1), rest, (50, 1, "pp", -1), rest,
+                   (50, 1, "ff", -1))
     pp = plan_performance(score, FPS)
     assert _travel(pp, 1) == pytest.approx(2.0 * _travel(pp, 0), rel=0.1)
     assert _travel(pp, 3) > 4.0 * _travel(pp, 2)
@@ -232,3 +233,16 @@ def test_a_very_long_slur_is_divided_between_notes():
     assert sum(lengths) == 20 and max(lengths) <= 6 and len(lengths) >= 4
     assert all(b.direction == -a.direction for a, b in zip(pp.strokes[:-1], pp.strokes[1:],
                                                            strict=True))
+
+
+def test_a_string_strokes_keep_to_its_hair_range():
+    rest = (None, 1, "", -1)
+    score = _notes((57, 1, "ff", -1), rest, (57, 2, "ff", -1), (59, 4, "pp", -1), rest,
+                   (62, 1, "ff", -1))
+    lo, hi = BowingConfig().string_range[3]
+    pp = plan_performance(score, FPS)
+    on_a = [n for n in pp.notes if n.bowing.string == 3]
+    assert on_a
+    for n in on_a:
+        for pos in (n.bowing.start_position, n.bowing.end_position):
+            assert lo - 1e-9 <= pos <= hi + 1e-9

@@ -44,10 +44,10 @@ class BowingConfig:
     sounding_ff_m: float = 0.03  # of an ff open string at its preferred speed
     # Hair a stroke may use on each string (C, G, D, A), within the margins. The outer strings'
     # tilt puts the far end of the bow low: an A-string bow near the frog has its tip in the
-    # left thigh, a C-string bow near the tip its frog at the player's right side. Narrowing
-    # A to (0.25, 0.85) keeps the planned strokes clear of the thigh, at the cost of ff strokes
-    # on the A string leaning less to the frog; the whole hair by default.
-    string_range: tuple[tuple[float, float], ...] = ((0.0, 1.0),) * 4
+    # left thigh and its stick against the right hip, a C-string bow near the tip its frog at
+    # the player's right side. A keeps to (0.25, 0.85) so the performer's strokes stay clear of
+    # the legs, at the cost of ff strokes on the A string leaning less to the frog.
+    string_range: tuple[tuple[float, float], ...] = ((0.0, 1.0),) * 3 + ((0.25, 0.85),)
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ over time and closeness to the rest pose. Legs, pelvis and feet keep the rest po
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -216,6 +217,12 @@ class PerformerConfig:
     # to arrive; the coarse pass buys them for a fraction of a full step's cost. 1: off.
     coarse_stride: int = 4
     coarse_iterations: int | None = None
+    # Then low-pass every clip's solution in time (Gaussian, sigma in frames) and polish it with
+    # a short low-rate solve: Adam's per-frame steps leave frame-to-frame noise (6-15 Hz) that
+    # real players do not have, and a small step puts the contacts back without restoring it.
+    smooth_sigma_frames: float = 1.0
+    polish_iterations: int = 60
+    polish_lr: float = 0.002
     sdf_max_dist: float = 0.06
     # The playing tip sits this far above the string's surface, on the side the fingers and
     # the bow come from (-axis_front: the fingerboard lies at +axis_front), as do lower
@@ -786,6 +793,31 @@ def _coarse_frames(n: int, stride: int) -> np.ndarray:
     return np.unique(np.append(np.arange(0, n, stride), n - 1))
 
 
+def _string_runs(clips: Sequence[PlayingTargets]) -> list[int]:
+    """Lengths of the runs of frames bowing one string (or lifted), clip by clip."""
+    runs = []
+    for t in clips:
+        change = np.flatnonzero(np.diff(t.bow_string) != 0) + 1
+        runs += np.diff(np.concatenate([[0], change, [t.num_frames]])).tolist()
+    return runs
+
+
+def _lowpass(x: torch.Tensor, lengths: Sequence[int], sigma: float) -> torch.Tensor:
+    """Gaussian filter along time within each run of `lengths` frames (edges held), any
+    trailing shape."""
+    radius = max(1, int(math.ceil(3 * sigma)))
+    k = torch.arange(-radius, radius + 1, dtype=x.dtype, device=x.device)
+    k = torch.exp(-0.5 * (k / sigma) ** 2)
+    k = (k / k.sum()).reshape(1, 1, -1)
+    out, t0 = [], 0
+    for n in lengths:
+        c = x[t0:t0 + n].reshape(n, -1).T[:, None]  # (C, 1, n)
+        c = torch.nn.functional.pad(c, (radius, radius), mode="replicate")
+        out.append(torch.nn.functional.conv1d(c, k)[:, 0].T.reshape(x[t0:t0 + n].shape))
+        t0 += n
+    return torch.cat(out)
+
+
 def _upsample(x: torch.Tensor, clips: Sequence[PlayingTargets], stride: int) -> torch.Tensor:
     """Per clip, from its coarse frames to all of its frames: linear in time between coarse
     neighbours that bow the same string as the frame, else the neighbour that does (so that a
@@ -829,7 +861,15 @@ def _perform(clips: list[PlayingTargets], cfg: PerformerConfig,
         delta_c, _, bow_c, _ = _optimise([_subsample(t, stride) for t in clips], coarse_cfg,
                                       None, None)
         init = (_upsample(delta_c, clips, stride), _upsample(bow_c, clips, stride))
-    _, local, bow_dir, terms = _optimise(clips, cfg, init, trace)
+    delta, local, bow_dir, terms = _optimise(clips, cfg, init, trace)
+    if cfg.smooth_sigma_frames > 0 and cfg.polish_iterations > 0:
+        # Runs on one string are filtered apart, so string crossings stay sharp.
+        runs = _string_runs(clips)
+        init = (_lowpass(delta, runs, cfg.smooth_sigma_frames),
+                _lowpass(bow_dir, runs, cfg.smooth_sigma_frames))
+        polish_cfg = replace(cfg, iterations=cfg.polish_iterations, lr=cfg.polish_lr,
+                             lr_final=cfg.polish_lr * 0.1)
+        _, local, bow_dir, terms = _optimise(clips, polish_cfg, init, None)
     geom = default_cello()
     body = cfg.seated.body
     rest = seated_rest_pose(cfg.seated)

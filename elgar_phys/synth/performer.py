@@ -793,17 +793,8 @@ def _coarse_frames(n: int, stride: int) -> np.ndarray:
     return np.unique(np.append(np.arange(0, n, stride), n - 1))
 
 
-def _string_runs(clips: Sequence[PlayingTargets]) -> list[int]:
-    """Lengths of the runs of frames bowing one string (or lifted), clip by clip."""
-    runs = []
-    for t in clips:
-        change = np.flatnonzero(np.diff(t.bow_string) != 0) + 1
-        runs += np.diff(np.concatenate([[0], change, [t.num_frames]])).tolist()
-    return runs
-
-
 def _lowpass(x: torch.Tensor, lengths: Sequence[int], sigma: float) -> torch.Tensor:
-    """Gaussian filter along time within each run of `lengths` frames (edges held), any
+    """Gaussian filter along time within each clip of `lengths` frames (edges held), any
     trailing shape."""
     radius = max(1, int(math.ceil(3 * sigma)))
     k = torch.arange(-radius, radius + 1, dtype=x.dtype, device=x.device)
@@ -863,10 +854,10 @@ def _perform(clips: list[PlayingTargets], cfg: PerformerConfig,
         init = (_upsample(delta_c, clips, stride), _upsample(bow_c, clips, stride))
     delta, local, bow_dir, terms = _optimise(clips, cfg, init, trace)
     if cfg.smooth_sigma_frames > 0 and cfg.polish_iterations > 0:
-        # Runs on one string are filtered apart, so string crossings stay sharp.
-        runs = _string_runs(clips)
-        init = (_lowpass(delta, runs, cfg.smooth_sigma_frames),
-                _lowpass(bow_dir, runs, cfg.smooth_sigma_frames))
+        # Across string crossings too: an arm that jumps between string planes within one
+        # frame is most of the noise, and the polish brings the bow back onto its string.
+        init = (_lowpass(delta, lengths, cfg.smooth_sigma_frames),
+                _lowpass(bow_dir, lengths, cfg.smooth_sigma_frames))
         polish_cfg = replace(cfg, iterations=cfg.polish_iterations, lr=cfg.polish_lr,
                              lr_final=cfg.polish_lr * 0.1)
         _, local, bow_dir, terms = _optimise(clips, polish_cfg, init, None)

@@ -17,16 +17,27 @@ from elgar_phys.scene.pose import ScenePoser, load_committed_scene, motion_qpos,
 MJCF = Path(__file__).resolve().parents[1] / "mjcf"
 
 
+def _obj_vertices_and_face_count(text: str) -> tuple[np.ndarray, int]:
+    """An OBJ's vertices in lexicographic order, and how many faces it has."""
+    rows = [ln.split() for ln in text.splitlines()]
+    v = np.array([list(map(float, r[1:4])) for r in rows if r and r[0] == "v"])
+    v = v[np.lexsort(np.round(v, 6).T[::-1])]
+    return v, sum(1 for r in rows if r and r[0] == "f")
+
+
 def test_committed_mjcf_is_up_to_date():
     fresh = build_scene()
     committed = {str(p.relative_to(MJCF)) for p in MJCF.rglob("*") if p.is_file()}
     assert committed == set(fresh), "run: python scripts/build_mjcf.py"
     for name, text in fresh.items():
         old = (MJCF / name).read_text()
-        if name.endswith(".obj"):  # float printing may differ in the last digit across machines
-            a = np.array([list(map(float, ln.split()[1:])) for ln in old.splitlines()])
-            b = np.array([list(map(float, ln.split()[1:])) for ln in text.splitlines()])
-            assert a.shape == b.shape and np.allclose(a, b, atol=2e-8), name
+        if name.endswith(".obj"):
+            # Same geometry, not the same text: float printing differs in the last digit across
+            # machines, and qhull versions list a hull's vertices and faces in other orders.
+            a, fa = _obj_vertices_and_face_count(old)
+            b, fb = _obj_vertices_and_face_count(text)
+            assert a.shape == b.shape and fa == fb, name
+            assert np.allclose(a, b, atol=2e-8), name
         else:
             assert old == text, f"{name} is stale: run python scripts/build_mjcf.py"
 

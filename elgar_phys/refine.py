@@ -208,7 +208,8 @@ def guidance_weight(t: int | torch.Tensor, schedule: str = "linear", total_steps
 def guidance_fn(objective: PhysicsObjective, normalizer,
                 targets: PlayingTargets | FrameTargets | Sequence[PlayingTargets | FrameTargets],
                 strength: float = 1.0, schedule: str = "linear", total_steps: int = 1000,
-                start: float = 1.0, max_norm: float | None = None
+                start: float = 1.0, max_norm: float | None = None,
+                timesteps: Sequence[int] | None = None
                 ) -> Callable[[torch.Tensor, int | torch.Tensor], torch.Tensor]:
     """The callable for `Diffusion.ddim_sample(x0_guidance=...)`.
 
@@ -216,12 +217,17 @@ def guidance_fn(objective: PhysicsObjective, normalizer,
     objective wrt its normalised x̂0 (same shape). `targets`: one set for every window, or one
     per window (long-form sampling). PlayingTargets choose the string from x̂0 itself at each
     call. `max_norm` caps each window's gradient norm (the objective is stiff near contact).
+    `Diffusion.ddim_loop` passes its step index, not the timestep: give the sampler's
+    `timesteps` (`Diffusion.ddim_timesteps(steps)`) and the index is mapped to its timestep
+    before the schedule is read; without them the second argument is the timestep itself.
     """
     per_window = isinstance(targets, Sequence) and not isinstance(targets, PlayingTargets)
 
     def grad(x0_hat: torch.Tensor, t: int | torch.Tensor) -> torch.Tensor:
         batched = x0_hat.dim() == 3
         xb = x0_hat if batched else x0_hat[None]
+        if timesteps is not None:
+            t = int(timesteps[int(t)])
         w = guidance_weight(t, schedule, total_steps, start).to(xb.device, xb.dtype)
         w = w.reshape(-1, 1, 1) if w.dim() else w
         with torch.enable_grad():

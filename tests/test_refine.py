@@ -344,3 +344,7 @@ def test_guidance_on_a_batch_of_windows(clean):
     torch.testing.assert_close(listed, batch, rtol=1e-4, atol=1e-6)
     half = guidance_fn(obj, Identity(), targets, schedule="linear")(x, 500)
     torch.testing.assert_close(half, 0.5 * single, rtol=1e-4, atol=1e-6)
+    # As ddim_loop calls it: step index 1 of timesteps (750, 500, 250) is timestep 500.
+    stepped = guidance_fn(obj, Identity(), targets, schedule="linear",
+                          timesteps=[750, 500, 250])(x, 1)
+    torch.testing.assert_close(stepped, half, rtol=1e-4, atol=1e-6)

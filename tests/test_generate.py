@@ -5,15 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from tiny_checkpoint import save_tiny_checkpoint
 
 from elgar_phys import generate as gen
-from elgar_phys.checkpoint import CheckpointError, save_checkpoint
+from elgar_phys.checkpoint import CheckpointError
 from elgar_phys.cli import main
 from elgar_phys.features import FeatureSpec, contact_columns, pitch_columns
-from elgar_phys.model.denoiser import Denoiser, DenoiserConfig
-from elgar_phys.model.diffusion import DiffusionConfig
-from elgar_phys.model.normalizer import Normalizer
-from elgar_phys.motion import load_motion, to_model_vector
+from elgar_phys.motion import load_motion
 from elgar_phys.synth.sound import write_wav
 
 torch.set_num_threads(1)
@@ -24,19 +22,8 @@ SPEC = FeatureSpec()
 def checkpoint(tmp_path_factory):
     """An untrained tiny model whose motion statistics sit at the demo performance, so samples
     are plausible poses (the pipeline is under test, not the model)."""
-    path = tmp_path_factory.mktemp("ckpt") / "tiny"
-    torch.manual_seed(0)
-    model = Denoiser(DenoiserConfig.named("tiny", audio_dim=SPEC.dim, window=60))
-    with torch.no_grad():  # adaLN-Zero starts as a constant map: give the sample a say
-        for p in model.parameters():
-            if not p.any():
-                p.normal_(0.0, 0.05)
-    demo = to_model_vector(load_motion(gen.package_data("demo_scale.npz"))).numpy()
-    norms = {"motion": Normalizer(demo.mean(0), np.full(309, 0.02)),
-             "features": Normalizer(np.zeros(SPEC.dim), np.ones(SPEC.dim))}
-    configs = {"denoiser": model.config.to_dict(), "diffusion": DiffusionConfig().to_dict()}
-    return save_checkpoint(path, model, configs, SPEC, norms, {"step": 0},
-                           ema_state=model.state_dict())
+    return save_tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny", SPEC, window=60,
+                                motion_std=0.02)
 
 
 def _features(frames: int, f0_hz: float | None, seed: int = 0) -> np.ndarray:

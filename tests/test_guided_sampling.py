@@ -9,15 +9,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tiny_checkpoint import save_tiny_checkpoint
 
 from elgar_phys import generate as gen
-from elgar_phys.checkpoint import load_checkpoint, save_checkpoint
+from elgar_phys.checkpoint import load_checkpoint
 from elgar_phys.cli import main
 from elgar_phys.errors import UsageError
 from elgar_phys.features import FeatureSpec, contact_columns, pitch_columns
 from elgar_phys.guidance import GuidanceConfig, SamplingGuidance, targets_window
 from elgar_phys.model.denoiser import Denoiser, DenoiserConfig
-from elgar_phys.model.diffusion import Diffusion, DiffusionConfig
+from elgar_phys.model.diffusion import Diffusion
 from elgar_phys.model.longform import sample_long
 from elgar_phys.model.normalizer import Normalizer
 from elgar_phys.motion import load_motion, to_model_vector
@@ -37,18 +38,9 @@ CHUNKS = [(0, 120), (60, 90)]
 def checkpoint(tmp_path_factory) -> Path:
     """An untrained tiny model with its motion statistics at the demo performance, so samples
     are poses with a bow for the objective to judge."""
-    torch.manual_seed(0)
-    model = Denoiser(DenoiserConfig.named("tiny", audio_dim=SPEC.dim, window=WINDOW))
-    with torch.no_grad():  # adaLN-Zero starts as a constant map: give the sample a say
-        for p in model.parameters():
-            if not p.any():
-                p.normal_(0.0, 0.05)
-    demo = to_model_vector(load_motion(gen.package_data("demo_scale.npz"))).numpy()
-    norms = {"motion": Normalizer(demo.mean(0), np.full(309, 0.05)),
-             "features": Normalizer(np.zeros(SPEC.dim), np.ones(SPEC.dim))}
-    configs = {"denoiser": model.config.to_dict(), "diffusion": DiffusionConfig().to_dict()}
-    return save_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny", model, configs, SPEC, norms,
-                           {"step": 0}, ema_state=model.state_dict())
+    # A wider motion std than test_generate's: guidance needs room to act.
+    return save_tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny", SPEC, window=WINDOW,
+                                motion_std=0.05)
 
 
 @pytest.fixture(scope="module")

@@ -179,17 +179,19 @@ def resting_motion(num_frames: int, fps: float) -> Motion:
 
 
 def with_targets(motion: Motion, f0: np.ndarray, voiced: np.ndarray,
-                 block_frames: int = TARGET_BLOCK_FRAMES):
+                 block_frames: int = TARGET_BLOCK_FRAMES, targets=None):
     """The motion with f0 and contact targets attached, and the PlayingTargets they come from.
 
     The contact string of a voiced frame is the one FCD measures against: the open string when
     f0 is an open-string pitch, else the candidate stop nearest the generated left fingertips.
-    FK runs over blocks of frames, so a long motion needs the memory of one block.
+    FK runs over blocks of frames, so a long motion needs the memory of one block. `targets`:
+    the PlayingTargets of (f0, voiced) when the caller has them already.
     """
     from elgar_phys.check import motion_positions, position_metrics
     from elgar_phys.targets import targets_from_f0
 
-    targets = targets_from_f0(f0, voiced, source="features f0")
+    if targets is None:
+        targets = targets_from_f0(f0, voiced, source="features f0")
     string = np.full(motion.num_frames, -1, dtype=np.int64)
     for start in range(0, motion.num_frames, block_frames):
         stop = min(motion.num_frames, start + block_frames)
@@ -271,7 +273,7 @@ def generate_detailed(audio: str | Path | None = None,
     pitch = f0_from_features(feats, spec)
     resting = pitch is not None and pitch[1].mean() < MIN_VOICED_SHARE
     lap("features")
-    guide = None
+    guide = pitch_targets = None
     if resting:
         warn(f"no playing found in the recording ({pitch[1].mean():.1%} voiced frames): "
              "writing the performer at rest")
@@ -282,13 +284,14 @@ def generate_detailed(audio: str | Path | None = None,
         if refine and pitch is not None:
             from elgar_phys.targets import targets_from_f0
 
-            guide = sampling_guidance(model, targets_from_f0(*pitch), config)
+            pitch_targets = targets_from_f0(*pitch, source="features f0")
+            guide = sampling_guidance(model, pitch_targets, config)
         vectors = sample_motion_vectors(model, feats, config, stage("sampling"), guide)
         motion = from_model_vector(vectors, fps=spec.fps)
     lap("sampling")
     targets = None
     if pitch is not None:
-        motion, targets = with_targets(motion, *pitch)
+        motion, targets = with_targets(motion, *pitch, targets=pitch_targets)
     if audio is not None and features is None:
         from elgar_phys.audio import audio_sha256
 

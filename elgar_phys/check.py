@@ -302,6 +302,9 @@ def _check_motion(motion: Motion, targets: PlayingTargets | None = None,
             posed = pose_primitives(fk, layout, bow, geom.bow_stick_side)
         played = series.get("bow_string", np.full(motion.num_frames, -1))
         played = np.where(played >= 0, played, series.get("target_string", played))
+        # With the bow off the strings (a rest) the hand keeps or prepares a stop: the string
+        # it stops is its own, not another.
+        played = np.where(played >= 0, played, series["stop_string"])
         depths = penetration_by_class(posed, layout, played, geom, threads=threads)
         if mj_future is not None:
             mj = mj_future.result()

@@ -10,7 +10,7 @@ from elgar_phys.bow import BowGeometry
 from elgar_phys.cello import cents, default_cello
 from elgar_phys.synth.bowing import DOWN, UP, BowingConfig
 from elgar_phys.synth.fingering import midi_to_hz
-from elgar_phys.synth.plan import PlannedPerformance, plan_performance
+from elgar_phys.synth.plan import PlanConfig, PlannedPerformance, plan_performance
 from elgar_phys.synth.score import DYNAMICS, Score, ScoreConfig, ScoreNote, generate_score
 
 FPS = 30.0
@@ -35,12 +35,13 @@ def test_every_sounding_frame_plays_the_score_pitch(plans):
     geom = default_cello()
     for pp in plans:
         _, _, f0 = pp.targets.sounding(geom)
-        bowed = pp.targets.bow_string >= 0
+        damped = pp.controls.damped
+        bowed = (pp.targets.bow_string >= 0) & ~damped
         assert np.array_equal(bowed, pp.controls.f0_hz > 0)
         check = bowed & ~pp.shift
         want = midi_to_hz([pp.notes[i].pitch for i in pp.note_index[check]])
         assert np.abs(cents(f0[check], want)).max() < 1.0
-        np.testing.assert_allclose(pp.controls.f0_hz, f0)
+        np.testing.assert_allclose(pp.controls.f0_hz, np.where(damped, 0.0, f0))
         assert np.array_equal(pp.controls.string, np.where(bowed, pp.targets.bow_string, -1))
         assert pp.shift.sum() < 0.2 * len(pp.shift)
 
@@ -178,7 +179,9 @@ def test_retake_lifts_the_bow_before_the_next_stroke():
 def test_rests_lift_the_bow_and_prepare_the_next_finger():
     score = _notes((57, 1, "mf", -1), (None, 1, "", -1), (59, 1, "mf", -1))
     pp = plan_performance(score, FPS)
-    rest = slice(int(FPS), int(2 * FPS))
+    damp = int(round(PlanConfig().damp_s * FPS))  # the bow first damps the string
+    assert np.all(pp.controls.damped[int(FPS):int(FPS) + damp])
+    rest = slice(int(FPS) + damp, int(2 * FPS))
     assert np.all(pp.targets.bow_string[rest] == -1)
     assert np.all(pp.controls.f0_hz[rest] == 0) and np.all(pp.controls.bow_speed[rest] == 0)
     assert np.all(pp.controls.loudness[rest] == 0)
@@ -246,3 +249,29 @@ def test_a_string_strokes_keep_to_its_hair_range():
     for n in on_a:
         for pos in (n.bowing.start_position, n.bowing.end_position):
             assert lo - 1e-9 <= pos <= hi + 1e-9
+
+
+def test_a_note_before_a_rest_ends_with_the_bow_damping_it(plans):
+    """The bow stays on the string, still, with the finger down, for `damp_s` (at most half the
+    rest), then lifts; the controls are silent there and marked damped."""
+    cfg = PlanConfig()
+    frames = int(round(cfg.damp_s * FPS))
+    seen = 0
+    for pp in plans:
+        t, damped = pp.targets, pp.controls.damped
+        assert not np.any(damped & (pp.controls.f0_hz > 0))
+        assert np.all(t.bow_string[damped] >= 0) and np.all(pp.note_index[damped] == -1)
+        runs = np.flatnonzero(np.diff(np.r_[0, damped.astype(int), 0]))
+        for a, b in zip(runs[::2], runs[1::2], strict=True):
+            seen += 1
+            note = pp.notes[pp.note_index[a - 1]]
+            rest = np.flatnonzero(pp.note_index[a:] >= 0)
+            rest_len = int(rest[0]) if rest.size else len(damped) - a
+            assert b - a == min(frames, rest_len // 2)
+            assert np.all(t.bow_string[a:b] == note.string)
+            np.testing.assert_allclose(t.bow_position[a:b], t.bow_position[a - 1], atol=0.05)
+            if note.finger > 0:
+                assert np.all(t.stop_string[a:b] == note.string)
+                np.testing.assert_allclose(t.stop_fraction[a:b], note.stop_fraction)
+            assert b == len(damped) or t.bow_string[b] < 0 or pp.note_index[b] >= 0
+    assert seen > 5

@@ -217,3 +217,21 @@ def test_finger_a_semitone_off(clean):
     drop = clean_report.summary["implied_pitch_accuracy"] - report.summary[
         "implied_pitch_accuracy"]
     assert drop == pytest.approx(len(frames) / targets.voiced.sum(), abs=1e-9)
+
+
+def test_a_stop_kept_in_a_rest_is_not_a_finger_on_another_string(clean):
+    """The bow off the strings and no audio: the fingers still stopping a string press their
+    own string, as in the played frames; only the other strings count."""
+    played = check_motion(clean, targets_for_motion(clean))
+    up = np.broadcast_to(GEOM.axis_front + 2 * GEOM.axis_up, clean.bow_dir.shape)
+    rest = copy_motion(clean, bow_dir=np.array(up), f0=None, contact_string=None,
+                       contact_fraction=None)
+    report = check_motion(rest, None)
+    assert np.all(report.series["bow_string"] < 0)
+    stopped = report.series["stop_string"] >= 0
+    assert stopped.mean() > 0.5
+    depth = report.series["depth_mm/fingers-other_strings"]
+    want = played.series["depth_mm/fingers-other_strings"]
+    same = stopped & (played.series["bow_string"] == report.series["stop_string"])
+    assert same.sum() > 0.5 * stopped.sum()
+    np.testing.assert_allclose(depth[same], want[same], atol=1e-6)

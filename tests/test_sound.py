@@ -265,3 +265,27 @@ def test_a_bow_speed_of_zero_still_sounds_softly(voice):
     rms_moving = np.sqrt(np.mean(render_audio(moving, SR, voice) ** 2))
     rms_still = np.sqrt(np.mean(render_audio(still, SR, voice) ** 2))
     assert 0.1 * rms_moving < rms_still < 0.6 * rms_moving
+
+
+@pytest.mark.parametrize("voice", VOICES)
+def test_a_still_bow_on_the_string_damps_it_where_a_lifted_one_lets_it_ring(voice):
+    """A stopped note, then silence: 0.15 s after the bow stops, a damped string has fallen far
+    below the one left to ring, and it stays silent until the next note."""
+    n, end = 45, 15
+    f0 = np.where(np.arange(n) < end, 220.0, 0.0)
+    base = dict(fps=30.0, f0_hz=f0, string=np.where(f0 > 0, 3, -1),
+                loudness=np.where(f0 > 0, 0.8, 0.0), bow_speed=np.where(f0 > 0, 0.3, 0.0),
+                note_on=np.arange(n) == 0)
+    ringing = render_audio(SoundControls(**base), SR, voice)
+    damped = render_audio(SoundControls(**base, damped=(np.arange(n) >= end)
+                                        & (np.arange(n) < end + 6)), SR, voice)
+    start = int((end / 30.0 + 0.15) * SR)
+
+    def rms(y: np.ndarray, a: int, b: int) -> float:
+        return float(np.sqrt(np.mean(y[a:b] ** 2)))
+
+    win = SR // 20
+    assert rms(damped, start, start + win) < 0.03 * rms(ringing, start, start + win)
+    played = int((end - 0.5) / 30.0 * SR)  # the gate reads the nearest frame
+    np.testing.assert_array_equal(damped[:played], ringing[:played])
+    assert rms(damped, int(22 / 30 * SR), n * SR // 30) < 1e-4

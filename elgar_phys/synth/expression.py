@@ -52,6 +52,7 @@ class ExpressionConfig:
     rise_s: float = 0.018  # one-pole time constant of the envelope
     release_s: float = 0.10  # ring-out of a stopped string after the bow stops
     open_release_s: float = 0.40  # open strings ring longer (no finger damping)
+    damped_release_s: float = 0.02  # a still bow left on the string stops it within ~0.1 s
     bow_change_dip: float = 0.6  # depth of the amplitude dip at a bow change
     dip_width_s: float = 0.012  # its Gaussian half-width
     transient_s: float = 0.035  # decay time of the attack transient envelope
@@ -139,6 +140,18 @@ def _hold_release(level: np.ndarray, tau_s: np.ndarray | float, sr: float) -> np
     floor = 1e-9  # log(0) guard, removed again so silence stays exactly 0
     t = np.arange(level.size) / (sr * np.asarray(tau_s))
     return np.maximum(np.exp(np.maximum.accumulate(np.log(level + floor) + t) - t) - floor, 0.0)
+
+
+def _damping(damped: np.ndarray, sounding: np.ndarray, tau_s: float, rate: float
+             ) -> np.ndarray:
+    """Gain of a string that a still bow damps: exp(-t / tau) from the first damped sample
+    after the sound stops, until the string sounds again; 1 elsewhere."""
+    i = np.arange(damped.size)
+    last_sound = np.maximum.accumulate(np.where(sounding, i, -1))
+    start = damped & ~sounding & ~np.concatenate([[False], damped[:-1]])
+    last_start = np.maximum.accumulate(np.where(start, i, -1))
+    active = (last_start >= 0) & (last_start > last_sound)
+    return np.where(active, np.exp(-(i - last_start) / (rate * tau_s)), 1.0)
 
 
 def performance_curves(controls, sr: int, rng: np.random.Generator,
@@ -240,6 +253,8 @@ def performance_curves(controls, sr: int, rng: np.random.Generator,
     open_now = note_open[note]
     level = np.where(open_now, _hold_release(level, config.open_release_s, rate),
                      _hold_release(level, config.release_s, rate))
+    level = level * _damping(controls.damped[nearest], gate,
+                             config.damped_release_s, rate)
     level = _one_pole(level, config.rise_s, rate, start=0.0)  # a note at t = 0 rises too
     # Bow changes inside a sounding passage: the bow stops and turns, the string speaks again.
     change_s = onset_s[is_stroke & prev_sounding[start_frames]]

@@ -25,6 +25,7 @@ from elgar_phys.cello import CelloGeometry, default_cello
 from elgar_phys.kinematics import BodyModel, FKResult
 from elgar_phys.motion import Motion
 from elgar_phys.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from elgar_phys.scene.primitives import bow_rotation
 from elgar_phys.synth.seated_pose import (
     BodySamples,
     LinearizedSDF,
@@ -608,6 +609,7 @@ class _Objective:
         self.bridge = torch.as_tensor(np.array(geom.bridge), **like)
         self.string_r = torch.as_tensor(np.array(geom.string_radius), **like)
         self.axis_up = torch.as_tensor(np.array(geom.axis_up), **like)
+        self.stick_side = np.array(geom.bow_stick_side)
         self.string_origin = torch.as_tensor(np.array(geom.string_origin), **like)
         leg_a, leg_b = self._segments(rest_fk, self.leg_caps)
         self.leg_a, self.leg_b = leg_a[0], leg_b[0]
@@ -625,13 +627,9 @@ class _Objective:
                 P + torch.einsum("...nab,nb->...na", R, b))
 
     def bow_points(self, fk: FKResult, bow_dir: torch.Tensor) -> torch.Tensor:
-        """(T, N, 3) hair and stick samples in the world (the scene's bow frame: stick toward
-        the scroll)."""
-        x = bow_dir / bow_dir.norm(dim=-1, keepdim=True)
-        z = self.axis_up - (self.axis_up * x).sum(-1, keepdim=True) * x
-        z = z / z.norm(dim=-1, keepdim=True)
-        y = torch.cross(z, x, dim=-1)
-        R = torch.stack([x, y, z], -1)
+        """(T, N, 3) hair and stick samples in the world, in the bow frame the scene and the
+        check pose (`bow_rotation`: the stick off the strings, tilted toward the fingerboard)."""
+        R = bow_rotation(bow_dir, self.stick_side)
         return fk.frog[:, None] + torch.einsum("tab,nb->tna", R, self.bow_local)
 
     def __call__(self, fk: FKResult, bow_dir: torch.Tensor, refresh: bool
@@ -809,6 +807,37 @@ def _lowpass(x: torch.Tensor, lengths: Sequence[int], sigma: float) -> torch.Ten
     return torch.cat(out)
 
 
+def _bridge_rests(x: torch.Tensor, clips: Sequence[PlayingTargets], stride: int
+                  ) -> torch.Tensor:
+    """Per clip, the coarse solution `x` with its lifted-bow frames replaced by a linear blend
+    of the nearest bowed frames before and after (held at the clip's ends).
+
+    A lifted bow is only weakly held to its target (`bow_contact` × 0.2), so from the rest pose,
+    where the bow lies across the left thigh, those frames stall in the body; the bowed frames
+    around a rest are a pose a few centimetres from where the lifted bow belongs."""
+    out, c0 = [], 0
+    for t in clips:
+        idx = _coarse_frames(t.num_frames, stride)
+        xc = x[c0:c0 + len(idx)]
+        c0 += len(idx)
+        bowed = np.flatnonzero(t.bow_string[idx] >= 0)
+        if bowed.size == 0 or bowed.size == len(idx):
+            out.append(xc)
+            continue
+        f = np.arange(len(idx))
+        hi = np.clip(np.searchsorted(bowed, f), 0, bowed.size - 1)
+        lo = np.clip(hi - 1, 0, bowed.size - 1)
+        a, b = bowed[lo], bowed[hi]
+        w = np.where(b > a, (f - a) / np.maximum(b - a, 1), 0.0)
+        w = np.clip(np.where(f >= b, 1.0, w), 0.0, 1.0)  # past the last bowed frame: hold it
+        wt = torch.as_tensor(w, dtype=x.dtype, device=x.device).reshape(
+            -1, *([1] * (x.dim() - 1)))
+        blend = xc[a] + wt * (xc[b] - xc[a])
+        keep = torch.as_tensor(t.bow_string[idx] >= 0, device=x.device).reshape(wt.shape)
+        out.append(torch.where(keep, xc, blend))
+    return torch.cat(out)
+
+
 def _upsample(x: torch.Tensor, clips: Sequence[PlayingTargets], stride: int) -> torch.Tensor:
     """Per clip, from its coarse frames to all of its frames: linear in time between coarse
     neighbours that bow the same string as the frame, else the neighbour that does (so that a
@@ -851,6 +880,7 @@ def _perform(clips: list[PlayingTargets], cfg: PerformerConfig,
                             bow_smooth=w.bow_smooth / stride**4))
         delta_c, _, bow_c, _ = _optimise([_subsample(t, stride) for t in clips], coarse_cfg,
                                       None, None)
+        delta_c, bow_c = (_bridge_rests(v, clips, stride) for v in (delta_c, bow_c))
         init = (_upsample(delta_c, clips, stride), _upsample(bow_c, clips, stride))
     delta, local, bow_dir, terms = _optimise(clips, cfg, init, trace)
     if cfg.smooth_sigma_frames > 0 and cfg.polish_iterations > 0:

@@ -40,6 +40,10 @@ class PlanConfig:
     # do, but a finger down on another string reads as the wrong string to the check's
     # implied-pitch and string-agreement metrics, so it is off unless asked for.
     prepare_on_open_strings: bool = False
+    # A note before a rest ends with the bow still on the string, damping it, for this long
+    # (at most half the rest) before the bow lifts; the finger stays down meanwhile. A lifted
+    # bow would let the string ring on for a third of a second, heard but no longer played.
+    damp_s: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -140,6 +144,8 @@ def plan_performance(score: Score, fps: float = 30.0, config: PlanConfig | None 
         note_on[a] = True
     _slides(fingered, edges, cfg, fraction, stop_string, finger, shift, g)
     _prepare(fingered, edges, stop_string, fraction, finger, cfg.prepare_on_open_strings)
+    damped = _damp_before_rests(fingered, bowed, edges, int(round(cfg.damp_s * fps)),
+                                stop_string, fraction, finger, bow_string, position, sounding)
     bowed_frames = bow_string >= 0
     idx = np.flatnonzero(bowed_frames)
     frames = np.arange(T)
@@ -153,9 +159,12 @@ def plan_performance(score: Score, fps: float = 30.0, config: PlanConfig | None 
     targets = PlayingTargets(stop_string, fraction, finger, bow_string,
                              np.clip(position, 0.0, 1.0), sounding)
     cs, _, f0 = targets.sounding(g)
-    controls = SoundControls(fps=float(fps), f0_hz=f0, string=cs,
-                             loudness=np.where(bowed_frames, loudness, 0.0),
-                             bow_speed=np.where(bowed_frames, speed, 0.0), note_on=note_on)
+    played = bowed_frames & ~damped
+    controls = SoundControls(fps=float(fps), f0_hz=np.where(damped, 0.0, f0),
+                             string=np.where(damped, -1, cs),
+                             loudness=np.where(played, loudness, 0.0),
+                             bow_speed=np.where(played, speed, 0.0), note_on=note_on,
+                             damped=damped)
     return PlannedPerformance(score, float(fps), planned, strokes, targets, controls,
                               note_index, shift, stroke_index)
 
@@ -205,6 +214,33 @@ def _prepare(fingered: list[FingeredNote], edges: np.ndarray, stop_string: np.nd
             a = int(edges[fingered[k - 1].score_index])
             sl = slice(a + (first - a) // 2, first)
             stop_string[sl], fraction[sl], finger[sl] = nxt.string, nxt.stop_fraction, nxt.finger
+
+
+def _damp_before_rests(fingered: list[FingeredNote], bowed: list[BowedNote], edges: np.ndarray,
+                       frames: int, stop_string: np.ndarray, fraction: np.ndarray,
+                       finger: np.ndarray, bow_string: np.ndarray, position: np.ndarray,
+                       sounding: np.ndarray) -> np.ndarray:
+    """Hold each note that a rest follows for `frames` into the rest (at most half of it): the
+    bow still on its string at the stroke's end, the finger on its stop. (T,) bool of those
+    frames."""
+    T = len(bow_string)
+    damped = np.zeros(T, dtype=bool)
+    if frames <= 0:
+        return damped
+    starts = [int(edges[f.score_index]) for f in fingered] + [T]
+    for k, (f, b) in enumerate(zip(fingered, bowed, strict=True)):
+        end, nxt = int(edges[f.score_index + 1]), starts[k + 1]
+        n = min(frames, (nxt - end) // 2)
+        if n <= 0:
+            continue
+        sl = slice(end, end + n)
+        bow_string[sl], position[sl], sounding[sl] = f.string, b.end_position, b.sounding_point_m
+        if f.finger > 0:
+            stop_string[sl], fraction[sl], finger[sl] = f.string, f.stop_fraction, f.finger
+        else:  # an open string: no finger is prepared on it meanwhile
+            stop_string[sl], fraction[sl], finger[sl] = -1, 1.0, 0
+        damped[sl] = True
+    return damped
 
 
 def _smooth(x: np.ndarray, width: int) -> np.ndarray:

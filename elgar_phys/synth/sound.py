@@ -28,6 +28,9 @@ class SoundControls:
     loudness: np.ndarray  # (T,) 0..1 dynamic (pp ~0.2, mf ~0.55, ff ~1.0)
     bow_speed: np.ndarray  # (T,) m/s, signed: + down-bow (toward the tip), - up-bow
     note_on: np.ndarray  # (T,) bool, a new note starts here (bow change or new pitch)
+    # (T,) bool: the bow rests on the string, still, and damps it (a stopped bow before a
+    # rest); None: nowhere. A lifted bow lets the string ring out instead.
+    damped: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.fps) and self.fps > 0):
@@ -40,8 +43,10 @@ class SoundControls:
             raise ValueError("SoundControls.string must hold integers")
         self.string = string.astype(np.int64)
         self.note_on = np.asarray(self.note_on).astype(bool)
+        self.damped = (np.zeros(self.note_on.shape, dtype=bool) if self.damped is None
+                       else np.asarray(self.damped).astype(bool))
         count = self.f0_hz.shape[0] if self.f0_hz.ndim == 1 else -1
-        for name in ("f0_hz", "string", "loudness", "bow_speed", "note_on"):
+        for name in ("f0_hz", "string", "loudness", "bow_speed", "note_on", "damped"):
             arr = getattr(self, name)
             if arr.ndim != 1 or arr.shape[0] != count:
                 raise ValueError(f"SoundControls.{name} must have shape ({count},) like f0_hz, "

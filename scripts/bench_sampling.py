@@ -5,7 +5,8 @@
 Times DDIM sampling with classifier-free guidance of one 5-s window (150 frames) and, with
 --long SECONDS, long-form sampling of that much audio (windows every second, 4 s overlap).
 Weights are random: speed does not depend on them. Prints wall time and the process's CPU
-time: on a machine others are loading, the CPU time is the steadier figure.
+time: on a machine others are loading, the CPU time is the steadier figure. --compare-key-cache
+times the window with and without the cached cross-attention keys, alternating, as a ratio.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--long", type=float, default=0.0, help="seconds of long-form audio to time")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--compare-key-cache", action="store_true",
+                    help="also time the window with the keys recomputed at every step")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     audio_dim = FeatureSpec().dim
@@ -58,6 +61,8 @@ def main() -> None:
           f"DDIM-{args.steps}, CFG w={args.guidance} (best of {args.repeats}): "
           f"wall {min(walls):.2f} s ({seconds / min(walls):.1f}x real time), "
           f"CPU {min(cpus):.2f} s ({seconds / min(cpus):.1f}x real time)")
+    if args.compare_key_cache:
+        compare_key_cache(model, diffusion, audio, gen, args)
     if args.long > 0:
         feats = torch.randn(int(args.long * 30), audio_dim, device=args.device)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -67,6 +72,24 @@ def main() -> None:
         print(f"long-form, {args.long:.0f} s of audio (every frame in 5 windows): wall "
               f"{wall:.2f} s ({args.long / wall:.2f}x real time), CPU {cpu:.2f} s "
               f"({args.long / cpu:.2f}x real time)")
+
+
+def compare_key_cache(model: Denoiser, diffusion: Diffusion, audio: torch.Tensor,
+                      gen: torch.Generator, args: argparse.Namespace) -> None:
+    """CPU time of the window with and without `Denoiser.cache_keys`, runs interleaved."""
+    cache_keys = model.cache_keys
+    times: dict[bool, list[float]] = {True: [], False: []}
+    for _ in range(args.repeats):
+        for cached in (True, False):
+            model.cache_keys = cache_keys if cached else (lambda enc: enc)
+            c0 = time.process_time()
+            diffusion.ddim_sample(model, audio, steps=args.steps, guidance=args.guidance,
+                                  generator=gen.manual_seed(0))
+            times[cached].append(time.process_time() - c0)
+    model.cache_keys = cache_keys
+    on, off = min(times[True]), min(times[False])
+    print(f"cross-attention keys cached: CPU {on:.2f} s, recomputed per step: {off:.2f} s "
+          f"({off / on:.2f}x)")
 
 
 if __name__ == "__main__":

@@ -72,12 +72,11 @@ def test_ddim_is_reproducible_for_a_seed() -> None:
 def test_cfg_combination_is_the_papers() -> None:
     d, model = Diffusion(), _model(1)
     x, t, audio = torch.randn(3, 10, 309), torch.tensor([900, 400, 10]), torch.randn(3, 10, A)
-    cond, null = d.encode_condition(model, audio, guidance=2.5)
     with torch.no_grad():
         fc = model(x, t, audio)
         fu = model(x, t, audio, drop_cond=torch.ones(3, dtype=torch.bool))
-        guided = d.guided_x0(model, x, t, cond, null, 2.5)
-        plain = d.guided_x0(model, x, t, cond, null, 0.0)
+        guided = d.guided_x0(model, x, t, d.encode_condition(model, audio, 2.5), 2.5)
+        plain = d.guided_x0(model, x, t, d.encode_condition(model, audio, 0.0), 0.0)
     torch.testing.assert_close(guided, 3.5 * fc - 2.5 * fu, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(plain, fc, atol=1e-6, rtol=1e-6)
     assert (guided - fc).abs().max() > 1e-3
@@ -205,3 +204,17 @@ def test_config_round_trip() -> None:
     assert DiffusionConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError):
         DiffusionConfig(schedule="sigmoid")
+
+
+def test_cached_cross_attention_keys_change_nothing() -> None:
+    """The sampler's keys and values computed once per condition equal the per-step ones."""
+    model = _model(7).eval()
+    x, t, audio = torch.randn(2, 10, 309), torch.tensor([700, 30]), torch.randn(2, 10, A)
+    with torch.no_grad():
+        enc = model.encode_audio(audio)
+        cached = model.cache_keys(enc)
+        assert cached.cross_kv is not None and len(cached.cross_kv) == len(model.blocks)
+        torch.testing.assert_close(model.forward_encoded(x, t, cached),
+                                   model.forward_encoded(x, t, enc), rtol=0, atol=1e-6)
+        pair = EncodedAudio.cat([cached, cached])
+        torch.testing.assert_close(pair.cross_kv[0][:, 2:], cached.cross_kv[0])

@@ -87,11 +87,19 @@ class Attention(nn.Module):
         self.kv = nn.Linear(width, 2 * width)
         self.out = nn.Linear(width, width)
 
-    def forward(self, x: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+    def keys_values(self, context: torch.Tensor) -> torch.Tensor:
+        """(2, B, heads, T, width / heads): keys and values of `context`."""
+        B, T, W = context.shape
+        h = self.heads
+        return self.kv(context).view(B, T, 2, h, W // h).permute(2, 0, 3, 1, 4)
+
+    def forward(self, x: torch.Tensor, context: torch.Tensor | None,
+                kv: torch.Tensor | None = None) -> torch.Tensor:
+        """Attend from x to `context`, or to its precomputed `kv` (`keys_values`)."""
         B, T, W = x.shape
         h = self.heads
         q = self.q(x).view(B, T, h, W // h).transpose(1, 2)
-        k, v = self.kv(context).view(B, context.shape[1], 2, h, W // h).permute(2, 0, 3, 1, 4)
+        k, v = self.keys_values(context) if kv is None else kv
         y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training
                                            else 0.0)
         return self.out(y.transpose(1, 2).reshape(B, T, W))
@@ -122,12 +130,13 @@ class DiTBlock(nn.Module):
         nn.init.zeros_(self.modulation[1].weight)
         nn.init.zeros_(self.modulation[1].bias)
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor, audio: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, cond: torch.Tensor, audio: torch.Tensor,
+                audio_kv: torch.Tensor | None = None) -> torch.Tensor:
         mods = self.modulation(cond).chunk(9, dim=-1)
         h = _modulate(self.norms[0](x), mods[0], mods[1])
         x = x + mods[2][:, None] * self.drop(self.self_attn(h, h))
         h = _modulate(self.norms[1](x), mods[3], mods[4])
-        x = x + mods[5][:, None] * self.drop(self.cross_attn(h, audio))
+        x = x + mods[5][:, None] * self.drop(self.cross_attn(h, audio, audio_kv))
         h = _modulate(self.norms[2](x), mods[6], mods[7])
         return x + mods[8][:, None] * self.drop(self.ff(h))
 
@@ -175,10 +184,23 @@ class AudioEncoder(nn.Module):
 
 @dataclass
 class EncodedAudio:
-    """Audio condition encoded once per sample: the sequence and its pooled vector."""
+    """Audio condition encoded once per sample: the sequence and its pooled vector, and
+    optionally every block's cross-attention keys and values of it (`Denoiser.cache_keys`), which
+    the sampler's steps would otherwise recompute from the same tokens each time."""
 
     tokens: torch.Tensor  # (B, T, width)
     pooled: torch.Tensor  # (B, width)
+    cross_kv: tuple[torch.Tensor, ...] | None = None  # per block (2, B, heads, T, width / heads)
+
+    @staticmethod
+    def cat(parts: list[EncodedAudio]) -> EncodedAudio:
+        """Rows of `parts` one after the other (conditional and null rows in one batch)."""
+        kv = None
+        if all(p.cross_kv is not None for p in parts):
+            kv = tuple(torch.cat(blocks, dim=1) for blocks in zip(*(p.cross_kv for p in parts),
+                                                                  strict=True))
+        return EncodedAudio(torch.cat([p.tokens for p in parts]),
+                            torch.cat([p.pooled for p in parts]), kv)
 
 
 class Denoiser(nn.Module):
@@ -219,6 +241,11 @@ class Denoiser(nn.Module):
             pooled = torch.where(drop[:, None], null_pooled.to(pooled.dtype), pooled)
         return EncodedAudio(tokens, pooled)
 
+    def cache_keys(self, audio: EncodedAudio) -> EncodedAudio:
+        """`audio` with every block's cross-attention keys and values computed once."""
+        kv = tuple(block.cross_attn.keys_values(audio.tokens) for block in self.blocks)
+        return EncodedAudio(audio.tokens, audio.pooled, kv)
+
     def forward_encoded(self, x_t: torch.Tensor, t: torch.Tensor, audio: EncodedAudio
                         ) -> torch.Tensor:
         w = self.config.width
@@ -226,8 +253,9 @@ class Denoiser(nn.Module):
         h = self.motion_in(x_t) + pos.to(x_t.dtype)
         t_emb = self.time_mlp(sinusoidal_embedding(t.to(x_t.device), w).to(x_t.dtype))
         cond = t_emb + audio.pooled
-        for block in self.blocks:
-            h = block(h, cond, audio.tokens)
+        kv = audio.cross_kv or (None,) * len(self.blocks)
+        for block, block_kv in zip(self.blocks, kv, strict=True):
+            h = block(h, cond, audio.tokens, block_kv)
         return self.final(h, cond)
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, audio: torch.Tensor,

@@ -112,27 +112,28 @@ class Diffusion:
         return sorted(set(ts), reverse=True)
 
     @staticmethod
-    def guided_x0(model: Denoiser, x_t: torch.Tensor, t: torch.Tensor, audio: EncodedAudio,
-                  null: EncodedAudio | None, guidance: float) -> torch.Tensor:
-        """(1 + w) f(x_t, t, c) - w f(x_t, t, null), conditional and null rows in one pass."""
-        if guidance == 0.0 or null is None:
-            return model.forward_encoded(x_t, t, audio)
-        both = EncodedAudio(torch.cat([audio.tokens, null.tokens]),
-                            torch.cat([audio.pooled, null.pooled]))
-        out = model.forward_encoded(torch.cat([x_t, x_t]), torch.cat([t, t]), both)
+    def guided_x0(model: Denoiser, x_t: torch.Tensor, t: torch.Tensor, condition: EncodedAudio,
+                  guidance: float) -> torch.Tensor:
+        """(1 + w) f(x_t, t, c) - w f(x_t, t, null), conditional and null rows in one pass;
+        `condition` from `encode_condition` with the same guidance."""
+        if guidance == 0.0:
+            return model.forward_encoded(x_t, t, condition)
+        out = model.forward_encoded(torch.cat([x_t, x_t]), torch.cat([t, t]), condition)
         cond, uncond = out.chunk(2)
         return (1 + guidance) * cond - guidance * uncond
 
     @staticmethod
     def encode_condition(model: Denoiser, audio: torch.Tensor, guidance: float
-                         ) -> tuple[EncodedAudio, EncodedAudio | None]:
-        """The audio encoded once for all steps, and the null condition when guidance is on."""
+                         ) -> EncodedAudio:
+        """The audio encoded once for all steps: its rows, then (guidance on) as many rows of
+        the null condition; with the cross-attention keys cached where the model offers it."""
         B = audio.shape[0]
-        cond = model.encode_audio(audio)
-        if guidance == 0.0:
-            return cond, None
-        null = model.encode_audio(audio, torch.ones(B, dtype=torch.bool, device=audio.device))
-        return cond, null
+        rows = model.encode_audio(audio)
+        if guidance != 0.0:
+            null = model.encode_audio(audio, torch.ones(B, dtype=torch.bool, device=audio.device))
+            rows = EncodedAudio.cat([rows, null])
+        cache = getattr(model, "cache_keys", None)
+        return rows if cache is None else cache(rows)
 
     def ddim_sample(self, model: Denoiser, audio: torch.Tensor, steps: int = 50,
                     guidance: float = 2.0, eta: float = 0.0,
@@ -151,10 +152,10 @@ class Diffusion:
         model.eval()
         try:
             with torch.no_grad():
-                cond, null = self.encode_condition(model, audio, guidance)
+                condition = self.encode_condition(model, audio, guidance)
 
                 def predict(x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-                    return self.guided_x0(model, x_t, t, cond, null, guidance)
+                    return self.guided_x0(model, x_t, t, condition, guidance)
 
                 shape = (audio.shape[0], audio.shape[1], model.config.motion_dim)
                 return self.ddim_loop(predict, shape, steps, eta, generator, known, known_mask,

@@ -156,11 +156,11 @@ def _sample_chunk(model: Denoiser, diffusion: Diffusion, feats: torch.Tensor, ou
         def predict(x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
             wins = line.windows(x_t)
             preds = []
-            for j, (cond, null) in enumerate(encoded):
+            for j, condition in enumerate(encoded):
                 sl = slice(j * batch_windows, (j + 1) * batch_windows)
                 xb = wins[sl]
                 tb = t[:1].expand(xb.shape[0])
-                preds.append(diffusion.guided_x0(model, xb, tb, cond, null, guidance))
+                preds.append(diffusion.guided_x0(model, xb, tb, condition, guidance))
             return line.fuse(torch.cat(preds))
 
         known = known_mask = None

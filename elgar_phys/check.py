@@ -41,6 +41,10 @@ class CheckConfig:
     # Depths at or below this are touching, not penetrating (mesh and capsule tolerance).
     penetration_tolerance_m: float = 0.0005
     bow_change_tolerance_frames: int = 3
+    # A pitch this close to an open string's (either side) is that open string: no real stop
+    # lies nearer the nut than the half position a semitone up, and bowed open strings sound
+    # a few cents sharp at the attack.
+    open_string_cents: float = 30.0
     with_mujoco: bool = True
     # CPU threads: the mesh queries split their frames over them and the MuJoCo replay runs
     # beside them (both release the GIL). None: one per available core; 1: all in sequence.
@@ -186,8 +190,9 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
         summary["pitch_source"] = targets.source
         # A pitch an open string sounds needs no finger (ELGAR measures the note-playing
         # finger), so those frames leave FCD; their bow is measured to that open string.
-        open_string = np.where(mask & (frac >= 0.999), 1, 0).argmax(axis=1)
-        is_open = (mask & (frac >= 0.999)).any(axis=1)
+        near_open = mask & (frac >= 2.0 ** (-config.open_string_cents / 1200.0))
+        open_string = np.where(near_open, 1, 0).argmax(axis=1)
+        is_open = near_open.any(axis=1)
         fcd = metrics.fcd(pos.left_fingertips, cand, mask & ~is_open[:, None])
         summary["fcd_mm"] = fcd.mean_mm
         summary["open_string_frames"] = int(is_open.sum())

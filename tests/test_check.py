@@ -73,6 +73,20 @@ def test_open_string_frames_leave_fcd_and_bow_goes_to_that_string():
     assert np.allclose(series["bsd_mm"][:5], ref, atol=0.01)
 
 
+@pytest.mark.parametrize("cents_off", [-20.0, 3.0, 20.0])
+def test_an_open_string_a_little_out_of_tune_is_still_open(cents_off):
+    """A bowed open string sounds a few cents sharp at the attack (or flat): it needs no stop
+    near the nut; a semitone up is a stopped note again."""
+    t = 10
+    f0 = np.concatenate([np.full(5, G.open_pitch_hz[A] * 2 ** (cents_off / 1200)),
+                         np.full(5, G.open_pitch_hz[A] * 2 ** (1 / 12))])
+    stop = np.tile(G.stop_point(A, 2 ** (-1 / 12)), (t, 1))
+    summary, series = position_metrics(_positions(stop, A, t), targets_from_f0(f0))
+    assert summary["open_string_frames"] == 5
+    assert np.isnan(series["fcd_mm"][:5]).all() and np.isfinite(series["fcd_mm"][5:]).all()
+    assert np.all(series["target_string"][:5] == A)
+
+
 def test_touch_threshold_controls_the_implied_pitch():
     t = 4
     f0 = np.full(t, G.open_pitch_hz[D] * 2 ** (2 / 12))

@@ -289,3 +289,30 @@ def test_performer_runs_without_warp_and_trimesh(grid_and_exact):
                          timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "4"
+
+
+def test_rest_frames_of_the_coarse_pass_start_from_their_bowed_neighbours():
+    """Lifted-bow coarse frames become the linear blend of the bowed frames around them (held
+    before the first and after the last); bowed frames are kept; clips stay apart."""
+    from elgar_phys.synth.performer import PlayingTargets, _bridge_rests, _coarse_frames
+
+    def clip(bow: list[int]) -> PlayingTargets:
+        n = len(bow)
+        return PlayingTargets(np.full(n, -1), np.ones(n), np.zeros(n, dtype=int), np.array(bow),
+                              np.full(n, 0.5), np.full(n, 0.05))
+
+    stride = 2
+    # Coarse frames 0, 2, 4, 6, 8, 9: lifted at 0 (start), 4 and 6 (a rest), 9 (end).
+    a = clip([-1, -1, 1, 1, -1, -1, -1, -1, 2, -1])
+    b = clip([3, 3, 3, 3, 3])  # all bowed: untouched
+    n_a, n_b = len(_coarse_frames(10, stride)), len(_coarse_frames(5, stride))
+    x = torch.arange(n_a + n_b, dtype=torch.float64)[:, None] * 10 + torch.tensor([[0.0, 1.0]])
+    out = _bridge_rests(x, [a, b], stride)
+    xa = x[:n_a]
+    torch.testing.assert_close(out[0], xa[1])  # before the first bowed frame: held
+    torch.testing.assert_close(out[1], xa[1])
+    torch.testing.assert_close(out[2], xa[1] + (xa[4] - xa[1]) / 3)
+    torch.testing.assert_close(out[3], xa[1] + 2 * (xa[4] - xa[1]) / 3)
+    torch.testing.assert_close(out[4], xa[4])
+    torch.testing.assert_close(out[5], xa[4])  # after the last: held
+    torch.testing.assert_close(out[n_a:], x[n_a:])

@@ -820,21 +820,20 @@ def _bridge_rests(x: torch.Tensor, clips: Sequence[PlayingTargets], stride: int
         idx = _coarse_frames(t.num_frames, stride)
         xc = x[c0:c0 + len(idx)]
         c0 += len(idx)
-        bowed = np.flatnonzero(t.bow_string[idx] >= 0)
-        if bowed.size == 0 or bowed.size == len(idx):
+        is_bowed = t.bow_string[idx] >= 0
+        bowed = np.flatnonzero(is_bowed)
+        if bowed.size == 0:
             out.append(xc)
             continue
         f = np.arange(len(idx))
         hi = np.clip(np.searchsorted(bowed, f), 0, bowed.size - 1)
-        lo = np.clip(hi - 1, 0, bowed.size - 1)
-        a, b = bowed[lo], bowed[hi]
-        w = np.where(b > a, (f - a) / np.maximum(b - a, 1), 0.0)
-        w = np.clip(np.where(f >= b, 1.0, w), 0.0, 1.0)  # past the last bowed frame: hold it
+        a, b = bowed[np.maximum(hi - 1, 0)], bowed[hi]
+        # Before the first bowed frame a == b (held); past the last, w > 1 is clipped (held).
+        w = np.clip((f - a) / np.maximum(b - a, 1), 0.0, 1.0)
         wt = torch.as_tensor(w, dtype=x.dtype, device=x.device).reshape(
             -1, *([1] * (x.dim() - 1)))
-        blend = xc[a] + wt * (xc[b] - xc[a])
-        keep = torch.as_tensor(t.bow_string[idx] >= 0, device=x.device).reshape(wt.shape)
-        out.append(torch.where(keep, xc, blend))
+        keep = torch.as_tensor(is_bowed, device=x.device).reshape(wt.shape)
+        out.append(torch.where(keep, xc, xc[a] + wt * (xc[b] - xc[a])))
     return torch.cat(out)
 
 

@@ -3,9 +3,11 @@
 #
 #   scripts/train_default.sh data        # synthetic dataset into $DATA (GPU performer)
 #   scripts/train_default.sh default     # the shipped "compact" model -> runs/default
-#   scripts/train_default.sh export      # runs/default/final -> elgar_phys/data/default_model
+#   scripts/train_default.sh export      # runs/$RUN/final (RUN=default) -> elgar_phys/data/default_model
 #   scripts/train_default.sh paper       # ELGAR-size model (8 blocks, width 512) -> runs/paper
 #   scripts/train_default.sh ablations   # no_icl / hicl / hicl_bicl at the paper size
+#   scripts/train_default.sh cpu-data    # the 10-minute set of the CPU fallback (seed 1)
+#   scripts/train_default.sh cpu         # the CPU fallback behind the shipped model -> runs/cpu
 #
 # Every training command resumes exactly from its run folder's latest checkpoint when run
 # again, so a run can be split over several sessions: STOP_AT=<step> or TIME_LIMIT=<seconds>
@@ -46,11 +48,22 @@ case "${1:-}" in
     default)
         train default compact hicl_bicl
         ;;
+    cpu-data)
+        "$BIN/elgar-phys" synth --out "${CPU_DATA:-data/synth10}" --hours 0.1667 --seed 1 --jobs 2
+        ;;
+    cpu)
+        # Where no GPU machine could be had: one thread, about 3 s a step on a 2-core machine.
+        OMP_NUM_THREADS=1 "$BIN/python" -m elgar_phys.train --data "${CPU_DATA:-data/synth10}" \
+            --out runs/cpu --config compact --ablation hicl_bicl --batch-size 16 --steps 1800 \
+            --lr 5e-4 --warmup-steps 60 --ema-decay 0.995 --checkpoint-every 50 \
+            --keep-checkpoints 2 --val-every 100000 --log-every 20 --num-workers 0 --device cpu \
+            --seed 0 $STOP $LIMIT
+        ;;
     export)
         # runs/default/final is written when the run reaches its last step: EMA weights in
         # float16 plus config.json (stats, feature spec, data manifest hash).
         rm -rf elgar_phys/data/default_model
-        cp -r runs/default/final elgar_phys/data/default_model
+        cp -r "runs/${RUN:-default}/final" elgar_phys/data/default_model
         du -sh elgar_phys/data/default_model
         ;;
     paper)

@@ -191,7 +191,7 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
         # A pitch an open string sounds needs no finger (ELGAR measures the note-playing
         # finger), so those frames leave FCD; their bow is measured to that open string.
         near_open = mask & (frac >= 2.0 ** (-config.open_string_cents / 1200.0))
-        open_string = np.where(near_open, 1, 0).argmax(axis=1)
+        open_string = near_open.argmax(axis=1)
         is_open = near_open.any(axis=1)
         fcd = metrics.fcd(pos.left_fingertips, cand, mask & ~is_open[:, None])
         summary["fcd_mm"] = fcd.mean_mm

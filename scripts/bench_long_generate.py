@@ -4,8 +4,8 @@
 
 Each length is a synthetic recording (scripts/bench_generate.py's wandering notes) generated
 and checked by the command line tool in a child process, whose resident-set peak comes from
-`os.wait4`. Memory should follow the chunk sizes (60-s feature blocks, `chunk_windows` windows
-sampled at once), not the recording: the peaks of different lengths should be close. DDIM
+`os.wait4`. Features and sampling are chunked (60-s feature blocks, `chunk_windows` windows
+sampled at once), so what grows with the length beyond that is the rest (the check). DDIM
 steps do not change the memory (every step of a chunk runs on the same tensors), so `--steps`
 can be lowered to bound the time of long runs; the wall time is printed with the step count.
 """
@@ -31,13 +31,16 @@ def generate_peak(wav: Path, out: Path, steps: int, check: bool) -> tuple[float,
     """(wall s, peak resident MB, exit code) of one `elgar-phys generate` run."""
     cmd = [sys.executable, "-m", "elgar_phys.cli", "generate", str(wav), "-o", str(out),
            "--steps", str(steps)] + ([] if check else ["--no-check"])
-    start = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - start
-    code = os.waitstatus_to_exitcode(status)
-    if code not in (0, 1):  # 1: the motion was written but failed its check
-        sys.stderr.write(proc.stderr.read().decode(errors="replace")[-2000:])
+    # stderr to a file, not a pipe: a full pipe would block the child while we wait on it.
+    with tempfile.TemporaryFile() as err:
+        start = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - start
+        code = os.waitstatus_to_exitcode(status)
+        if code not in (0, 1):  # 1: the motion was written but failed its check
+            err.seek(0)
+            sys.stderr.write(err.read().decode(errors="replace")[-2000:])
     return wall, usage.ru_maxrss / 1024, code
 
 

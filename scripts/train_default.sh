@@ -19,6 +19,7 @@ BIN=${BIN:-.venv/bin}
 DATA=${DATA:-data/synth}
 HOURS=${HOURS:-10}               # dataset length; 10 h = ~36k training windows (1-s hop)
 SEED=${SEED:-0}
+CPU_DATA=${CPU_DATA:-data/synth10}  # the CPU fallback's 10-minute set
 STEPS=${STEPS:-90000}            # ELGAR: 90k steps at batch 64
 BATCH=${BATCH:-64}               # global batch, split over the GPUs (must divide by NGPU)
 NGPU=${NGPU:-$( (nvidia-smi -L 2>/dev/null || true) | wc -l)}
@@ -49,18 +50,18 @@ case "${1:-}" in
         train default compact hicl_bicl
         ;;
     cpu-data)
-        "$BIN/elgar-phys" synth --out "${CPU_DATA:-data/synth10}" --hours 0.1667 --seed 1 --jobs 2
+        "$BIN/elgar-phys" synth --out "$CPU_DATA" --hours 0.1667 --seed 1 --jobs 2
         ;;
     cpu)
         # Where no GPU machine could be had: one thread, about 3 s a step on a 2-core machine.
-        OMP_NUM_THREADS=1 "$BIN/python" -m elgar_phys.train --data "${CPU_DATA:-data/synth10}" \
+        OMP_NUM_THREADS=1 "$BIN/python" -m elgar_phys.train --data "$CPU_DATA" \
             --out runs/cpu --config compact --ablation hicl_bicl --batch-size 16 --steps 1800 \
             --lr 5e-4 --warmup-steps 60 --ema-decay 0.995 --checkpoint-every 50 \
             --keep-checkpoints 2 --val-every 100000 --log-every 20 --num-workers 0 --device cpu \
             --seed 0 $STOP $LIMIT
         ;;
     export)
-        # runs/default/final is written when the run reaches its last step: EMA weights in
+        # runs/$RUN/final is written when the run reaches its last step: EMA weights in
         # float16 plus config.json (stats, feature spec, data manifest hash).
         rm -rf elgar_phys/data/default_model
         cp -r "runs/${RUN:-default}/final" elgar_phys/data/default_model

@@ -46,6 +46,9 @@ class CheckConfig:
     # a few cents sharp at the attack.
     open_string_cents: float = 30.0
     with_mujoco: bool = True
+    # Frames posed, queried and replayed at once. A long recording's working set stays that of
+    # this many frames (about 60 KB a frame); only the per-frame results grow with its length.
+    chunk_frames: int = 1800
     # CPU threads: the mesh queries split their frames over them and the MuJoCo replay runs
     # beside them (both release the GIL). None: one per available core; 1: all in sequence.
     threads: int | None = None
@@ -256,6 +259,27 @@ def motion_positions(motion: Motion, body: BodyModel | None = None):
     return pos, fk
 
 
+def frame_chunks(num_frames: int, chunk_frames: int) -> list[tuple[int, int]]:
+    """[start, stop) blocks of at most `chunk_frames` frames covering `num_frames`."""
+    n = max(1, int(chunk_frames))
+    return [(s, min(s + n, num_frames)) for s in range(0, num_frames, n)]
+
+
+def chunked_positions(motion: Motion, body: BodyModel | None = None,
+                      chunk_frames: int = 1800) -> PerformancePositions:
+    """`motion_positions` block by block: the rotations of the whole motion are never held."""
+    body = body or BodyModel.from_betas(motion.betas, dtype=torch.float64)
+    parts = [motion_positions(motion.slice(a, b), body)[0]
+             for a, b in frame_chunks(motion.num_frames, chunk_frames)]
+
+    def cat(name: str) -> np.ndarray | None:
+        arrays = [getattr(p, name) for p in parts]
+        return None if arrays[0] is None else np.concatenate(arrays)
+
+    return PerformancePositions(cat("left_fingertips"), cat("frog"), cat("tip"), cat("joints"),
+                                motion.fps)
+
+
 def _class_stats(depth: np.ndarray, tol: float) -> dict:
     stats = metrics.penetration_stats(np.where(depth > tol, depth, 0.0), threshold_m=0.0)
     return {k: v for k, v in stats.items() if k != "frames"}
@@ -285,36 +309,24 @@ def _check_motion(motion: Motion, targets: PlayingTargets | None = None,
                   reference: Motion | None = None, config: CheckConfig | None = None,
                   thresholds: Thresholds | None = None, geom: CelloGeometry | None = None,
                   name: str = "motion") -> CheckReport:
-    from elgar_phys.scene.primitives import pose_primitives, primitive_layout
-    from elgar_phys.scene.queries import PAIR_CLASSES, penetration_by_class
+    from elgar_phys.scene.primitives import primitive_layout
+    from elgar_phys.scene.queries import PAIR_CLASSES
 
     config = config or CheckConfig()
     thresholds = thresholds or Thresholds()
     geom = geom or default_cello()
-    threads = config.resolved_threads()
     body = BodyModel.from_betas(motion.betas, dtype=torch.float64)
-    pos, fk = motion_positions(motion, body)
-    with ThreadPoolExecutor(1) as pool:
-        mj_future: Future | None = None
-        if config.with_mujoco and threads > 1:  # replay beside the metrics and mesh queries
-            mj_future = pool.submit(_mujoco_replay, motion, body, geom, fk)
-        ref_pos = None if reference is None else motion_positions(reference)[0]
-        summary, series = position_metrics(pos, targets, geom, config, ref_pos)
-
-        layout = primitive_layout(body)
-        bow = None if motion.bow_dir is None else torch.as_tensor(motion.bow_dir)
-        with torch.no_grad():
-            posed = pose_primitives(fk, layout, bow, geom.bow_stick_side)
-        played = series.get("bow_string", np.full(motion.num_frames, -1))
-        played = np.where(played >= 0, played, series.get("target_string", played))
-        # With the bow off the strings (a rest) the hand keeps or prepares a stop: the string
-        # it stops is its own, not another.
-        played = np.where(played >= 0, played, series["stop_string"])
-        depths = penetration_by_class(posed, layout, played, geom, threads=threads)
-        if mj_future is not None:
-            mj = mj_future.result()
-        else:
-            mj = _mujoco_replay(motion, body, geom, fk) if config.with_mujoco else None
+    pos = chunked_positions(motion, body, config.chunk_frames)
+    ref_pos = None if reference is None else chunked_positions(reference,
+                                                              chunk_frames=config.chunk_frames)
+    summary, series = position_metrics(pos, targets, geom, config, ref_pos)
+    played = series.get("bow_string", np.full(motion.num_frames, -1))
+    played = np.where(played >= 0, played, series.get("target_string", played))
+    # With the bow off the strings (a rest) the hand keeps or prepares a stop: the string
+    # it stops is its own, not another.
+    played = np.where(played >= 0, played, series["stop_string"])
+    layout = primitive_layout(body)
+    depths, mj, sole = _physics(motion, body, layout, played, geom, config)
     classes: dict[str, dict] = {}
     tol = config.penetration_tolerance_m
     for cls in PAIR_CLASSES:
@@ -336,11 +348,6 @@ def _check_motion(motion: Motion, targets: PlayingTargets | None = None,
         classes[cls] = stats
         series[f"depth_mm/{cls}"] = np.maximum(depth, 0.0) * 1e3
 
-    feet = layout.capsules(groups=("foot",))
-    a = posed.capsule_a[:, feet].numpy()
-    b = posed.capsule_b[:, feet].numpy()
-    sole = np.concatenate([a, b], axis=1)
-    sole[..., 2] -= np.concatenate([layout.capsule_radius[feet]] * 2)
     summary["foot_float_mm"] = metrics.foot_float(sole)
     summary["foot_skate_m_s"] = metrics.foot_skate(sole, motion.fps)
 
@@ -349,6 +356,53 @@ def _check_motion(motion: Motion, targets: PlayingTargets | None = None,
     report = CheckReport(name, motion.num_frames, motion.fps, summary, classes, series, events)
     report.failures = verdict(report, thresholds)
     return report
+
+
+def _physics(motion: Motion, body: BodyModel, layout, played: np.ndarray,
+             geom: CelloGeometry, config: CheckConfig):
+    """Mesh depths per pair class, MuJoCo replay (or None) and sole points, block by block."""
+    from elgar_phys.scene.primitives import pose_primitives
+    from elgar_phys.scene.queries import ClassDepth, penetration_by_class
+
+    threads = config.resolved_threads()
+    feet = layout.capsules(groups=("foot",))
+    sole_drop = np.concatenate([layout.capsule_radius[feet]] * 2)
+    depth_parts, replays, soles = [], [], []
+    with ThreadPoolExecutor(1) as pool:
+        for start, stop in frame_chunks(motion.num_frames, config.chunk_frames):
+            sub = motion.slice(start, stop)
+            _, fk = motion_positions(sub, body)
+            mj_future: Future | None = None
+            if config.with_mujoco and threads > 1:  # replay beside the mesh queries
+                mj_future = pool.submit(_mujoco_replay, sub, body, geom, fk)
+            bow = None if sub.bow_dir is None else torch.as_tensor(sub.bow_dir)
+            posed = pose_primitives(fk, layout, bow, geom.bow_stick_side)
+            depth_parts.append(penetration_by_class(posed, layout, played[start:stop], geom,
+                                                    threads=threads))
+            sole = np.concatenate([posed.capsule_a[:, feet].numpy(),
+                                   posed.capsule_b[:, feet].numpy()], axis=1)
+            sole[..., 2] -= sole_drop
+            soles.append(sole)
+            if mj_future is not None:
+                replays.append(mj_future.result())
+            elif config.with_mujoco:
+                replays.append(_mujoco_replay(sub, body, geom, fk))
+            del fk, posed
+    depths = {cls: ClassDepth(np.concatenate([d[cls].depth for d in depth_parts]),
+                              np.concatenate([d[cls].part for d in depth_parts]),
+                              depth_parts[0][cls].parts)
+              for cls in depth_parts[0]}
+    return depths, _concat_replays(replays), np.concatenate(soles)
+
+
+def _concat_replays(parts: list):
+    from elgar_phys.scene.replay import ReplayResult
+
+    if not parts:
+        return None
+    return ReplayResult({c: np.concatenate([p.depth[c] for p in parts]) for c in parts[0].depth},
+                        np.concatenate([p.seat_distance for p in parts]),
+                        np.concatenate([p.contacts_per_frame for p in parts]))
 
 
 def _mujoco_replay(motion: Motion, body: BodyModel, geom: CelloGeometry, fk):

@@ -62,6 +62,21 @@ def test_threads_do_not_change_the_report(clean):
     assert one["classes"]["feet-floor"]["max_mm"] > 10.0
 
 
+def test_blocks_do_not_change_the_report(clean):
+    """A long recording is checked block by block; the blocks' seams leave no trace."""
+    from elgar_phys.check import CheckConfig
+
+    m = copy_motion(clean, trans=clean.trans - [0.0, 0.0, 0.05])
+    targets = targets_for_motion(m)
+    assert m.num_frames > 2 * 10
+    whole = check_motion(m, targets, reference=clean,
+                         config=CheckConfig(chunk_frames=m.num_frames)).to_json()
+    blocks = check_motion(m, targets, reference=clean,
+                          config=CheckConfig(chunk_frames=10)).to_json()
+    assert blocks == whole
+    assert whole["summary"]["bcs"] is not None
+
+
 def test_finger_pushed_into_the_fingerboard(clean):
     frames = range(5, 8)  # the index finger stops the D string here
     target_depth = 0.005

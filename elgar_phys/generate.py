@@ -33,7 +33,7 @@ DEMO_AUDIO = "demo_scale.wav"
 # Below this share of voiced frames the recording is taken to hold no playing (silence, noise).
 MIN_VOICED_SHARE = 0.02
 OVERLAP_FRAMES = 120  # 4 s of each 5-s window shared with the next (ELGAR, long-form sampling)
-TARGET_BLOCK_FRAMES = 9000  # frames posed at once when choosing contact strings (5 minutes)
+TARGET_BLOCK_FRAMES = 1800  # frames posed at once when choosing contact strings (1 minute)
 
 
 @dataclass(frozen=True)
@@ -43,12 +43,21 @@ class GenerateConfig:
     steps: int = 50  # DDIM steps
     overlap: int = OVERLAP_FRAMES
     device: str = "cpu"
-    chunk_windows: int = 256  # windows held in memory at once (long audio)
-    batch_windows: int = 64  # windows per forward pass
+    # Windows held in memory at once (long audio) and per forward pass. None: 64 and 16 on
+    # the CPU, where larger batches run no faster (scripts/bench_long_generate.py), 256 and 64
+    # on a GPU.
+    chunk_windows: int | None = None
+    batch_windows: int | None = None
     # With refine: physics guidance of the sampler, then at most `refine_steps` L-BFGS steps of
     # post-hoc projection (elgar_phys.refine; 0: none).
     guide: GuidanceConfig = field(default_factory=GuidanceConfig)
     refine_steps: int = 20
+
+    def windows_at_once(self) -> tuple[int, int]:
+        """(chunk_windows, batch_windows) with the device's defaults filled in."""
+        cpu = torch.device(self.device).type == "cpu"
+        chunk = self.chunk_windows or (64 if cpu else 256)
+        return chunk, self.batch_windows or (16 if cpu else 64)
 
     def __post_init__(self) -> None:
         if self.steps < 1:
@@ -146,11 +155,12 @@ def sample_motion_vectors(model: LoadedModel, features: np.ndarray, config: Gene
         torch.as_tensor(features, dtype=torch.float32).to(device))
     g = torch.Generator(device=device)
     g.manual_seed(config.seed)
+    chunk_windows, batch_windows = config.windows_at_once()
     with torch.no_grad():
         x = sample_long(model.denoiser, model.diffusion, audio, window=window,
                         overlap=min(config.overlap, window - 1), steps=config.steps,
                         guidance=config.guidance, generator=g,
-                        chunk_windows=config.chunk_windows, batch_windows=config.batch_windows,
+                        chunk_windows=chunk_windows, batch_windows=batch_windows,
                         progress=progress, chunk_guidance=chunk_guidance)
     return model.motion_normalizer.denormalize(x.float()).cpu()
 

@@ -30,6 +30,7 @@ FORMAT_TAG = "elgar-phys-motion"
 FORMAT_VERSION = 1
 POSE_DIM = skeleton.NUM_JOINTS * 3
 MODEL_DIM = len(skeleton.MODEL_JOINTS) * 6 + 3  # 309
+CONVERSION_BLOCK_FRAMES = 4096  # frames converted from the model vector at once
 
 
 class MotionError(ValueError):
@@ -262,12 +263,16 @@ def from_model_vector(x: torch.Tensor, template: Motion | None = None,
                       body: skeleton.BodyConfig | None = None, fps: float = 30.0) -> Motion:
     """Inverse of `to_model_vector`; root pose, translation and betas come from the body config
     (or a template motion), jaw and eyes stay at rest."""
-    x = torch.as_tensor(x, dtype=torch.float64)
+    x = torch.as_tensor(x)
     t = x.shape[0]
     body = body or skeleton.BodyConfig()
-    rot = rot6d_to_matrix(x[:, :-3].reshape(t, len(skeleton.MODEL_JOINTS), 6))
     aa = np.zeros((t, skeleton.NUM_JOINTS, 3))
-    aa[:, list(skeleton.MODEL_JOINTS)] = matrix_to_axis_angle(rot).numpy()
+    # In blocks: a long motion's rotation matrices in float64 would be ~3.7 KB a frame at once.
+    for start in range(0, t, CONVERSION_BLOCK_FRAMES):
+        block = x[start:start + CONVERSION_BLOCK_FRAMES, :-3].to(torch.float64)
+        rot = rot6d_to_matrix(block.reshape(len(block), len(skeleton.MODEL_JOINTS), 6))
+        aa[start:start + len(block), list(skeleton.MODEL_JOINTS)] = \
+            matrix_to_axis_angle(rot).numpy()
     if template is not None:
         aa[:, 0] = template.axis_angles()[:t, 0]
         trans, betas, fps = template.trans[:t], template.betas, template.fps
@@ -275,6 +280,6 @@ def from_model_vector(x: torch.Tensor, template: Motion | None = None,
         aa[:, 0] = np.asarray(body.root_orient)
         trans = np.tile(np.asarray(body.trans), (t, 1))
         betas = np.asarray(body.betas)
-    bow = x[:, -3:].numpy()
+    bow = x[:, -3:].to(torch.float64).numpy()
     bow = bow / np.maximum(np.linalg.norm(bow, axis=-1, keepdims=True), 1e-9)
     return Motion(poses=aa.reshape(t, -1), trans=trans, betas=betas, fps=fps, bow_dir=bow)

@@ -4,10 +4,11 @@
 
 Each length is a synthetic recording (scripts/bench_generate.py's wandering notes) generated
 and checked by the command line tool in a child process, whose resident-set peak comes from
-`os.wait4`. Features and sampling are chunked (60-s feature blocks, `chunk_windows` windows
-sampled at once), so what grows with the length beyond that is the rest (the check). DDIM
-steps do not change the memory (every step of a chunk runs on the same tensors), so `--steps`
-can be lowered to bound the time of long runs; the wall time is printed with the step count.
+`os.wait4`. Every stage works in blocks (60-s feature blocks; `GenerateConfig.chunk_windows`
+windows sampled at once; the check's `chunk_frames`), so past the first block only per-frame
+results grow with the length. DDIM steps do not change the memory (every step of a chunk runs
+on the same tensors), so `--steps` can be lowered to bound the time of long runs; the wall
+time is printed with the step count.
 """
 
 from __future__ import annotations
@@ -22,9 +23,20 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+SCRIPTS = Path(__file__).resolve().parent
 
-from bench_generate import synthetic_recording  # noqa: E402
+
+def write_recording(seconds: float, path: Path) -> None:
+    """scripts/bench_generate.py's synthetic recording, written by a child process of its own.
+
+    This process must stay small: the generating child is spawned from it, and Linux carries
+    the parent's resident high-water mark into the child's `ru_maxrss` at exec.
+    """
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); "
+            "from bench_generate import synthetic_recording; "
+            "synthetic_recording(float(sys.argv[2]), sys.argv[3])")
+    subprocess.run([sys.executable, "-c", code, str(SCRIPTS), str(seconds), str(path)],
+                   check=True)
 
 
 def generate_peak(wav: Path, out: Path, steps: int, check: bool) -> tuple[float, float, int]:
@@ -54,7 +66,8 @@ def main() -> None:
           f"(DDIM {args.steps}, check {'off' if args.no_check else 'on'})", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         for minutes in args.minutes:
-            wav = synthetic_recording(minutes * 60.0, Path(tmp) / f"{minutes:g}min.wav")
+            wav = Path(tmp) / f"{minutes:g}min.wav"
+            write_recording(minutes * 60.0, wav)
             out = Path(tmp) / f"{minutes:g}min.npz"
             wall, peak, code = generate_peak(wav, out, args.steps, not args.no_check)
             frames = len(np.load(out, allow_pickle=False)["poses"]) if out.exists() else 0

@@ -49,9 +49,10 @@ class GenerateConfig:
     chunk_windows: int | None = None
     batch_windows: int | None = None
     # With refine: physics guidance of the sampler, then at most `refine_steps` L-BFGS steps of
-    # post-hoc projection (elgar_phys.refine; 0: none).
+    # post-hoc projection (elgar_phys.refine; 0: none). 40 keeps guidance and projection within
+    # half the plain generation time on the CPU for recordings of 6 s and longer.
     guide: GuidanceConfig = field(default_factory=GuidanceConfig)
-    refine_steps: int = 20
+    refine_steps: int = 40
 
     def windows_at_once(self) -> tuple[int, int]:
         """(chunk_windows, batch_windows) with the device's defaults filled in."""

@@ -53,12 +53,19 @@ case "${1:-}" in
         "$BIN/elgar-phys" synth --out "$CPU_DATA" --hours 0.1667 --seed 1 --jobs 2
         ;;
     cpu)
-        # Where no GPU machine could be had: one thread, about 3 s a step on a 2-core machine.
-        OMP_NUM_THREADS=1 "$BIN/python" -m elgar_phys.train --data "$CPU_DATA" \
-            --out runs/cpu --config compact --ablation hicl_bicl --batch-size 16 --steps 1800 \
-            --lr 5e-4 --warmup-steps 60 --ema-decay 0.995 --checkpoint-every 50 \
-            --keep-checkpoints 2 --val-every 100000 --log-every 20 --num-workers 0 --device cpu \
-            --seed 0 $STOP $LIMIT
+        # Where no GPU machine could be had: one thread, 3-4 s a step on a 2-core machine.
+        # The shipped model: 1610 steps of an 1800-step schedule (that run was ended there by
+        # SIGTERM), then resumed with the schedule stretched to 3400 steps (the learning rate
+        # jumps to that schedule's value at step 1610, 2.9e-4) and run to its end.
+        cpu_train() {
+            OMP_NUM_THREADS=1 "$BIN/python" -m elgar_phys.train --data "$CPU_DATA" \
+                --out runs/cpu --config compact --ablation hicl_bicl --batch-size 16 \
+                --lr 5e-4 --warmup-steps 60 --ema-decay 0.995 --checkpoint-every 50 \
+                --keep-checkpoints 2 --val-every 100000 --log-every 20 --num-workers 0 \
+                --device cpu --seed 0 "$@" $LIMIT
+        }
+        cpu_train --steps 1800 --stop-at 1610
+        cpu_train --steps 3400
         ;;
     export)
         # runs/$RUN/final is written when the run reaches its last step: EMA weights in

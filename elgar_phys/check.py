@@ -14,6 +14,7 @@ import os
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -24,6 +25,9 @@ from elgar_phys.cello import CelloGeometry, default_cello
 from elgar_phys.kinematics import BodyModel
 from elgar_phys.motion import Motion
 from elgar_phys.targets import PlayingTargets
+
+if TYPE_CHECKING:
+    from elgar_phys.scene.primitives import PrimitiveLayout
 
 A_STRING = metrics.A_STRING
 
@@ -358,8 +362,8 @@ def _check_motion(motion: Motion, targets: PlayingTargets | None = None,
     return report
 
 
-def _physics(motion: Motion, body: BodyModel, layout, played: np.ndarray,
-             geom: CelloGeometry, config: CheckConfig):
+def _physics(motion: Motion, body: BodyModel, layout: PrimitiveLayout,
+             played: np.ndarray, geom: CelloGeometry, config: CheckConfig):
     """Mesh depths per pair class, MuJoCo replay (or None) and sole points, block by block."""
     from elgar_phys.scene.primitives import pose_primitives
     from elgar_phys.scene.queries import ClassDepth, penetration_by_class

@@ -44,8 +44,8 @@ class GenerateConfig:
     overlap: int = OVERLAP_FRAMES
     device: str = "cpu"
     # Windows held in memory at once (long audio) and per forward pass. None: 64 and 16 on
-    # the CPU, where larger batches run no faster (scripts/bench_long_generate.py), 256 and 64
-    # on a GPU.
+    # the CPU, where larger batches run no faster but hold more (scripts/
+    # bench_sampling_memory.py), 256 and 64 on a GPU.
     chunk_windows: int | None = None
     batch_windows: int | None = None
     # With refine: physics guidance of the sampler, then at most `refine_steps` L-BFGS steps of

@@ -270,7 +270,7 @@ def frame_chunks(num_frames: int, chunk_frames: int) -> list[tuple[int, int]]:
 
 
 def chunked_positions(motion: Motion, body: BodyModel | None = None,
-                      chunk_frames: int = 1800) -> PerformancePositions:
+                      chunk_frames: int = CheckConfig.chunk_frames) -> PerformancePositions:
     """`motion_positions` block by block: the rotations of the whole motion are never held."""
     body = body or BodyModel.from_betas(motion.betas, dtype=torch.float64)
     parts = [motion_positions(motion.slice(a, b), body)[0]
@@ -367,6 +367,7 @@ def _physics(motion: Motion, body: BodyModel, layout: PrimitiveLayout,
     """Mesh depths per pair class, MuJoCo replay (or None) and sole points, block by block."""
     from elgar_phys.scene.primitives import pose_primitives
     from elgar_phys.scene.queries import ClassDepth, penetration_by_class
+    from elgar_phys.scene.replay import ReplayResult
 
     threads = config.resolved_threads()
     feet = layout.capsules(groups=("foot",))
@@ -375,6 +376,8 @@ def _physics(motion: Motion, body: BodyModel, layout: PrimitiveLayout,
     with ThreadPoolExecutor(1) as pool:
         for start, stop in frame_chunks(motion.num_frames, config.chunk_frames):
             sub = motion.slice(start, stop)
+            # FK again (chunked_positions ran it for the metrics): holding the whole motion's
+            # FK is what the blocks avoid, and it is a small part of a block's cost.
             _, fk = motion_positions(sub, body)
             mj_future: Future | None = None
             if config.with_mujoco and threads > 1:  # replay beside the mesh queries
@@ -392,21 +395,10 @@ def _physics(motion: Motion, body: BodyModel, layout: PrimitiveLayout,
             elif config.with_mujoco:
                 replays.append(_mujoco_replay(sub, body, geom, fk))
             del fk, posed
-    depths = {cls: ClassDepth(np.concatenate([d[cls].depth for d in depth_parts]),
-                              np.concatenate([d[cls].part for d in depth_parts]),
-                              depth_parts[0][cls].parts)
+    depths = {cls: ClassDepth.concatenate([d[cls] for d in depth_parts])
               for cls in depth_parts[0]}
-    return depths, _concat_replays(replays), np.concatenate(soles)
-
-
-def _concat_replays(parts: list):
-    from elgar_phys.scene.replay import ReplayResult
-
-    if not parts:
-        return None
-    return ReplayResult({c: np.concatenate([p.depth[c] for p in parts]) for c in parts[0].depth},
-                        np.concatenate([p.seat_distance for p in parts]),
-                        np.concatenate([p.contacts_per_frame for p in parts]))
+    mj = ReplayResult.concatenate(replays) if replays else None
+    return depths, mj, np.concatenate(soles)
 
 
 def _mujoco_replay(motion: Motion, body: BodyModel, geom: CelloGeometry, fk):

@@ -33,7 +33,6 @@ DEMO_AUDIO = "demo_scale.wav"
 # Below this share of voiced frames the recording is taken to hold no playing (silence, noise).
 MIN_VOICED_SHARE = 0.02
 OVERLAP_FRAMES = 120  # 4 s of each 5-s window shared with the next (ELGAR, long-form sampling)
-TARGET_BLOCK_FRAMES = 1800  # frames posed at once when choosing contact strings (1 minute)
 
 
 @dataclass(frozen=True)
@@ -190,26 +189,23 @@ def resting_motion(num_frames: int, fps: float) -> Motion:
 
 
 def with_targets(motion: Motion, f0: np.ndarray, voiced: np.ndarray,
-                 block_frames: int = TARGET_BLOCK_FRAMES, targets=None):
+                 block_frames: int | None = None, targets=None):
     """The motion with f0 and contact targets attached, and the PlayingTargets they come from.
 
     The contact string of a voiced frame is the one FCD measures against: the open string when
     f0 is an open-string pitch, else the candidate stop nearest the generated left fingertips.
-    FK runs over blocks of frames, so a long motion needs the memory of one block. `targets`:
-    the PlayingTargets of (f0, voiced) when the caller has them already.
+    FK runs over blocks of `block_frames` frames (default: the check's), so a long motion needs
+    the memory of one block. `targets`: the PlayingTargets of (f0, voiced) when the caller has
+    them already.
     """
-    from elgar_phys.check import motion_positions, position_metrics
+    from elgar_phys.check import CheckConfig, chunked_positions, position_metrics
     from elgar_phys.targets import targets_from_f0
 
     if targets is None:
         targets = targets_from_f0(f0, voiced, source="features f0")
-    string = np.full(motion.num_frames, -1, dtype=np.int64)
-    for start in range(0, motion.num_frames, block_frames):
-        stop = min(motion.num_frames, start + block_frames)
-        block = targets_from_f0(f0[start:stop], voiced[start:stop])
-        _, series = position_metrics(motion_positions(motion.slice(start, stop))[0], block)
-        string[start:stop] = series["target_string"]
-    string = np.where(targets.voiced, string, -1)
+    pos = chunked_positions(motion, chunk_frames=block_frames or CheckConfig.chunk_frames)
+    _, series = position_metrics(pos, targets)
+    string = np.where(targets.voiced, series["target_string"], -1)
     rows = np.arange(len(string))
     fraction = np.where(string >= 0, targets.fractions[rows, np.maximum(string, 0)], 1.0)
     fraction = np.nan_to_num(fraction, nan=1.0)

@@ -67,6 +67,12 @@ class ClassDepth:
     part: np.ndarray  # (T,) index into `parts`: the primitive that is deepest
     parts: tuple[str, ...]
 
+    @classmethod
+    def concatenate(cls, blocks: list[ClassDepth]) -> ClassDepth:
+        """Consecutive blocks of frames of one pair class as one."""
+        return cls(np.concatenate([b.depth for b in blocks]),
+                   np.concatenate([b.part for b in blocks]), blocks[0].parts)
+
 
 def _capsule_vs_sdf(sdf, a: np.ndarray, b: np.ndarray, r: np.ndarray,
                     threads: int = 1) -> np.ndarray:

@@ -57,6 +57,13 @@ class ReplayResult:
     seat_distance: np.ndarray  # (T,) signed distance seat ↔ pelvis/thighs, m (< 0 = inside)
     contacts_per_frame: np.ndarray  # (T,) number of contacts
 
+    @classmethod
+    def concatenate(cls, blocks: list[ReplayResult]) -> ReplayResult:
+        """Replays of consecutive blocks of frames as one."""
+        return cls({c: np.concatenate([b.depth[c] for b in blocks]) for c in blocks[0].depth},
+                   np.concatenate([b.seat_distance for b in blocks]),
+                   np.concatenate([b.contacts_per_frame for b in blocks]))
+
 
 def replay(model: mujoco.MjModel, qpos: np.ndarray, seat_distmax: float = 0.2) -> ReplayResult:
     """Pose every frame (qpos only), run collision, and sort contacts into pair classes."""

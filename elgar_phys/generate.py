@@ -47,11 +47,13 @@ class GenerateConfig:
     # bench_sampling_memory.py), 256 and 64 on a GPU.
     chunk_windows: int | None = None
     batch_windows: int | None = None
-    # With refine: physics guidance of the sampler, then at most `refine_steps` L-BFGS steps of
-    # post-hoc projection (elgar_phys.refine; 0: none). 40 keeps guidance and projection within
-    # half the plain generation time on the CPU for recordings of 6 s and longer.
+    # With refine: physics guidance of the sampler, then `refine_steps` L-BFGS steps of post-hoc
+    # projection (elgar_phys.refine; 0: none). 80 bring implied pitch to ~97 % on the shipped
+    # model's samples; on one CPU thread they add ~30 % to a 20-s generation, ~70 % to the 6.5-s
+    # demo (scripts/bench_refine.py --generate).
     guide: GuidanceConfig = field(default_factory=GuidanceConfig)
-    refine_steps: int = 40
+    refine_steps: int = 80
+    refine_block_frames: int = 1800  # longer motions are projected in overlapping blocks
 
     def windows_at_once(self) -> tuple[int, int]:
         """(chunk_windows, batch_windows) with the device's defaults filled in."""
@@ -307,13 +309,13 @@ def generate_detailed(audio: str | Path | None = None,
     result = Generation(motion, targets, resting, guidance=guide, timings=timings)
     if refine and config.refine_steps > 0:
         from elgar_phys.objective import ObjectiveConfig
-        from elgar_phys.refine import RefineConfig, refine_motion
+        from elgar_phys.refine import RefineConfig, refine_in_blocks
 
         # Short: tangent-plane SDF costs between exact queries, one check at the end.
-        refined, info = refine_motion(motion, targets, RefineConfig(
+        refined, info = refine_in_blocks(motion, targets, RefineConfig(
             steps=config.refine_steps, min_steps=config.refine_steps,
             check_every=config.refine_steps, objective=ObjectiveConfig(sdf_mode="linear"),
-            device=config.device))
+            device=config.device), block_frames=config.refine_block_frames)
         lap("refine")
         result = Generation(refined, targets, resting, motion, info, guide, timings)
     return result

@@ -35,8 +35,8 @@ SCHEDULES = ("constant", "linear", "cosine")
 @dataclass(frozen=True)
 class GuidanceConfig:
     """Guidance during sampling (`generate --refine`); `enabled=False` leaves only the post-hoc
-    projection. Defaults keep the guided steps to the last third of sampling, every fourth one
-    (5 gradient passes at DDIM 50): on the CPU the same time buys more in the projection that
+    projection. Defaults keep the guided steps to the last third of sampling, every eighth one
+    (3 gradient passes at DDIM 50): on the CPU the same time buys more in the projection that
     follows (see scripts/bench_refine.py --generate for what each costs and gains)."""
 
     enabled: bool = True
@@ -47,7 +47,7 @@ class GuidanceConfig:
     schedule: str = "linear"  # constant, linear or cosine in the diffusion time (refine.py)
     start: float = 0.35  # guide only below this fraction of the diffusion time
     max_norm: float = 0.5  # cap on each frame's step (norm over its 309 normalised components)
-    every: int = 4  # guide every k-th eligible step, counted back from the last
+    every: int = 8  # guide every k-th eligible step, counted back from the last
     # Default: elgar_phys.objective's, with tangent-plane SDF costs (the active set is
     # re-selected by an exact query at every guided step, so they are exact there too).
     objective: ObjectiveConfig | None = None

@@ -106,15 +106,15 @@ class ObjectiveWeights:
 
     contact: float = 10.0  # playing fingertip on the contact point (HICL, note-playing finger)
     other_fingers: float = 0.05  # the others' distance to it (HICL, other fingers)
-    finger_clearance: float = 4.0  # fingertips off strings where they would change the pitch
+    finger_clearance: float = 40.0  # fingertips off strings where they would change the pitch
     bow_string: float = 1.0  # hair line on the played string (BICL)
     bow_neighbours: float = 2.0  # ... and clear of the other strings
     bow_endpoints: float = 0.02  # frog and tip keep their distance to the string (BICL)
-    penetration: float = 20.0  # every pair class of the check (cello SDF, bow, self, strings)
+    penetration: float = 100.0  # every pair class of the check (cello SDF, bow, self, strings)
     floor: float = 5.0
     velocity: float = 0.0  # joint velocity, mm/frame
-    acceleration: float = 0.0  # joint acceleration, mm/frame²
-    correction_smooth: float = 1.0  # acceleration of the change from the reference
+    acceleration: float = 0.02  # joint acceleration, mm/frame²
+    correction_smooth: float = 0.25  # acceleration of the change from the reference
     closeness: float = 0.05  # body joints away from the hands, from the reference
     hand_closeness: float = 0.002  # hand joints, fingertips and the bow tip
     rotation_closeness: float = 20.0  # 6D components of every joint and the bow vector
@@ -131,7 +131,7 @@ class ObjectiveConfig:
 
     weights: ObjectiveWeights = field(default_factory=ObjectiveWeights)
     fingertip_pad_m: float = 0.0005  # playing tip this far above the string's surface
-    hover_m: float = 0.0095  # tips that would change the pitch stay this far from a string
+    hover_m: float = 0.011  # tips that would change the pitch stay this far from a string
     string_lead_m: float = 0.002  # ... or, on another string, this much farther than the player
     other_finger_min_m: float = 0.012  # without a reference: the others this far from the point
     bow_gap_m: float = 0.0  # hair surface at most this far off the played string's surface
@@ -164,7 +164,7 @@ class FrameTargets:
     ref_joints: torch.Tensor | None = None  # (T, 55, 3)
     ref_tips: torch.Tensor | None = None  # (T, 10, 3)
     ref_bow_tip: torch.Tensor | None = None  # (T, 3)
-    ref_tip_distance: torch.Tensor | None = None  # (T, 5) left tips to the stop point
+    ref_tip_distance: torch.Tensor | None = None  # (T, 5) left tips to the playing tip
     ref_bow_ends: torch.Tensor | None = None  # (T, 2) frog and tip to the played string
 
     @property
@@ -400,8 +400,12 @@ class PhysicsObjective:
             fk, _ = self.fk(ref)
             ft.reference, ft.ref_joints, ft.ref_tips, ft.ref_bow_tip = (
                 ref, fk.joints, fk.fingertips, fk.tip)
+            # The hand's shape around its playing tip: where the reference misses the stop,
+            # its distances to the stop point would hold the other fingers back with the hand.
             tips = fk.fingertips[:, list(LEFT_TIPS)]
-            ft.ref_tip_distance = _norm(tips - ft.stop_point[:, None])
+            rows = torch.arange(len(tips), device=tips.device)
+            player = tips[rows, ft.playing.clamp_min(0)]
+            ft.ref_tip_distance = _norm(tips - player[:, None])
             ends = torch.stack([fk.frog, fk.tip], 1)
             s = ft.string.clamp_min(0)
             ft.ref_bow_ends = point_segment_distance(ends, self.nut[s][:, None],

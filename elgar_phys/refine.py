@@ -1,10 +1,11 @@
 """Refinement: project a motion onto the playing and physics constraints, and guide sampling.
 
-`refine_motion` optimises the 6D joint rotations and the bow vector of every frame at once
-(Adam) against `elgar_phys.objective.PhysicsObjective`, with the unrefined motion as reference,
-until the check's thresholds hold or the step budget ends. `guidance_fn` turns the same
-objective into the gradient callable that `Diffusion.ddim_sample(x0_guidance=...)` steps x̂0
-against.
+`refine_motion` starts from the playing fingertips moved onto their contact points
+(`elgar_phys.reach`), then optimises the 6D joint rotations and the bow vector of every frame at
+once (L-BFGS or Adam) against `elgar_phys.objective.PhysicsObjective`, with the unrefined
+motion as reference, until the check's thresholds hold or the step budget ends. `guidance_fn`
+turns the same objective into the gradient callable that `Diffusion.ddim_sample(x0_guidance=...)`
+steps x̂0 against.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from elgar_phys.objective import (
     ObjectiveConfig,
     PhysicsObjective,
 )
+from elgar_phys.reach import ReachConfig, reach_contacts
 from elgar_phys.rotations import matrix_to_axis_angle, rot6d_to_matrix
 from elgar_phys.targets import PlayingTargets, targets_for_motion, targets_from_f0
 
@@ -45,6 +47,7 @@ class RefineConfig:
     stop_when_passing: bool = True
     thresholds: Thresholds = field(default_factory=Thresholds)
     check: CheckConfig = field(default_factory=lambda: CheckConfig(with_mujoco=False))
+    reach: ReachConfig | None = field(default_factory=ReachConfig)  # warm start; None: off
     dtype: torch.dtype = torch.float32
     device: str = "cpu"
     progress: bool = False
@@ -125,6 +128,10 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
     for _ in rounds:
         if done >= config.min_steps and _check(x, motion, targets, config, info, done, terms):
             break
+        if done == 0 and config.reach is not None:  # a motion that passes is left as it is
+            reached = reach_contacts(objective, x_in, tg, config.reach)
+            with torch.no_grad():
+                x.copy_(reached)
         n = min(config.check_every, config.steps - done)
         terms = _solve(objective, x, tg, opt, n, config)
         done += n
@@ -134,6 +141,49 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
     info.seconds = time.perf_counter() - start
     info.terms = {k: float(v.detach()) for k, v in terms.items()}
     return motion_from_vector(x, motion), info
+
+
+def refine_in_blocks(motion: Motion, targets: PlayingTargets | None = None,
+                     config: RefineConfig | None = None, block_frames: int = 1800,
+                     overlap_frames: int = 30) -> tuple[Motion, RefineInfo]:
+    """`refine_motion` on blocks of `block_frames` that overlap by `overlap_frames`, blended
+    linearly across each overlap (6D rotations and bow vector, re-orthonormalised on the way
+    out): L-BFGS keeps a history of the whole solution, so one batch of a long recording would
+    hold gigabytes. A motion of one block is refined whole. The info's report is the last
+    block's; `passed` holds when every block passed."""
+    config = config or RefineConfig()
+    t = motion.num_frames
+    if t <= block_frames:
+        return refine_motion(motion, targets, config)
+    if not 0 <= overlap_frames < block_frames // 2:
+        raise ValueError("overlap_frames must be in [0, block_frames / 2)")
+    from elgar_phys.guidance import targets_window
+
+    start = time.perf_counter()
+    if targets is None:
+        targets = targets_for_motion(motion) or targets_from_f0(np.zeros(t))
+    x = to_model_vector(motion).numpy().astype(np.float64)
+    weight = np.zeros(t)
+    blended = np.zeros_like(x)
+    info = RefineInfo(0, 0.0, True, None, {})
+    step = block_frames - overlap_frames
+    for a in range(0, t - overlap_frames, step):
+        b = min(a + block_frames, t)
+        block, block_info = refine_motion(motion.slice(a, b), targets_window(targets, a, b - a),
+                                          config)
+        ramp = np.ones(b - a)
+        if a > 0:
+            ramp[:overlap_frames] = np.linspace(0.0, 1.0, overlap_frames + 2)[1:-1]
+        if b < t:
+            ramp[-overlap_frames:] = np.linspace(1.0, 0.0, overlap_frames + 2)[1:-1]
+        blended[a:b] += ramp[:, None] * to_model_vector(block).numpy()
+        weight[a:b] += ramp
+        info.steps = max(info.steps, block_info.steps)
+        info.passed &= block_info.passed
+        info.report, info.terms = block_info.report, block_info.terms
+        info.history += block_info.history
+    info.seconds = time.perf_counter() - start
+    return motion_from_vector(torch.as_tensor(blended / weight[:, None]), motion), info
 
 
 def _optimizer(x: torch.Tensor, config: RefineConfig) -> torch.optim.Optimizer:

@@ -1,12 +1,13 @@
 """Checkpoints against a dataset's held-out pieces, as the paper's Table 1 (plus physics).
 
-    .venv/bin/python scripts/model_table.py --data DIR [--split test] \
+    .venv/bin/python scripts/model_table.py --data DIR [--split test] [--refine] \
         --model "HICL + BICL=elgar_phys/data/default_model" [--model NAME=CKPT ...]
 
 Each clip of the split is generated from its recording's features with every checkpoint, then
 checked against the recording's f0 (torchcrepe) with the clip's own performance as the reference
 for BF1 and BCS. Printed: mean FCD, BSD, BF1, BCS, implied-pitch accuracy, string agreement and
-the worst penetration over pair classes (max depth, share of penetrating frames), per model.
+the worst penetration over pair classes (max depth, share of penetrating frames) and jerk, per
+model; with --refine, each model's `generate --refine` samples (the defaults) in a second row.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ def held_out(data: Path, split: str) -> list[str]:
 
 
 def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance: float,
-             device: str) -> list[dict]:
+             device: str, refine: bool = False) -> list[dict]:
     from elgar_phys.check import CheckConfig, check_motion
     from elgar_phys.checkpoint import load_checkpoint
     from elgar_phys.generate import generate
@@ -42,7 +43,7 @@ def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance
     for name in names:
         features = np.load(data / "features" / f"{name}.npy").astype(np.float32)
         motion = generate(features=features, checkpoint=model, seed=0, guidance=guidance,
-                          steps=steps, device=device)
+                          steps=steps, device=device, refine=refine)
         reference = load_motion(data / "clips" / f"{name}.npz")
         targets = targets_from_audio(data / "clips" / f"{name}.wav", motion.num_frames,
                                      motion.fps)
@@ -72,23 +73,29 @@ def main() -> None:
     parser.add_argument("--guidance", type=float, default=2.0)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--refine", action="store_true",
+                        help="a second row per model: generate --refine with its defaults")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     names = held_out(args.data, args.split)
     if not names:
         raise SystemExit(f"{args.data}: no clips in split {args.split!r}")
-    header = ["model", *(c[0] for c in COLUMNS), "penetration max mm", "penetrating frames %"]
+    header = ["model", *(c[0] for c in COLUMNS), "penetration max mm", "penetrating frames %",
+              "jerk m/s³"]
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     start = time.perf_counter()
     for spec in args.model:
         label, _, checkpoint = spec.rpartition("=")
-        rows = evaluate(args.data, names, checkpoint, args.steps, args.guidance, args.device)
-        cells = [label or checkpoint]
-        cells += [f"{mean(rows, key) * scale:.2f}" if key in ("bf1", "bcs")
-                  else f"{mean(rows, key) * scale:.1f}" for _, key, scale in COLUMNS]
-        cells += [f"{mean(rows, 'penetration_max_mm'):.1f}",
-                  f"{100 * mean(rows, 'penetration_frames'):.1f}"]
-        lines.append("| " + " | ".join(cells) + " |")
+        for refine in (False, True) if args.refine else (False,):
+            rows = evaluate(args.data, names, checkpoint, args.steps, args.guidance,
+                            args.device, refine)
+            cells = [(label or checkpoint) + (", --refine" if refine else "")]
+            cells += [f"{mean(rows, key) * scale:.2f}" if key in ("bf1", "bcs")
+                      else f"{mean(rows, key) * scale:.1f}" for _, key, scale in COLUMNS]
+            cells += [f"{mean(rows, 'penetration_max_mm'):.1f}",
+                      f"{100 * mean(rows, 'penetration_frames'):.1f}",
+                      f"{mean(rows, 'jerk_m_s3'):.0f}"]
+            lines.append("| " + " | ".join(cells) + " |")
     print(f"{len(names)} {args.split} clips (pieces) of {args.data}, "
           f"DDIM {args.steps}, w = {args.guidance}, {time.perf_counter() - start:.0f} s")
     print("\n".join(lines))

@@ -1,0 +1,69 @@
+"""The projection's warm start: playing fingertips onto their contact points, gaps bridged."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from elgar_phys.motion import Motion, to_model_vector
+from elgar_phys.objective import LEFT_TIPS, PhysicsObjective
+from elgar_phys.reach import ReachConfig, bridge_gaps, reach_columns, reach_contacts
+from elgar_phys.targets import targets_for_motion, targets_from_f0
+
+
+@pytest.fixture(scope="module")
+def clean() -> Motion:
+    from elgar_phys.cli import demo_motion_path
+    from elgar_phys.motion import load_motion
+
+    return load_motion(demo_motion_path())
+
+
+def test_short_gaps_are_interpolated_and_long_ones_fade():
+    values = np.zeros((14, 1))
+    known = np.zeros(14, dtype=bool)
+    known[[0, 4, 13]] = True
+    values[[0, 4, 13], 0] = [1.0, 5.0, 2.0]
+    out = bridge_gaps(values, known, max_gap=3, fade=2)[:, 0]
+    np.testing.assert_allclose(out[:5], [1, 2, 3, 4, 5])  # a gap of 3 is bridged
+    # A gap of 8: 5 fades out over two frames, 2 fades in over the last two.
+    np.testing.assert_allclose(out[5:13], [5 * 2 / 3, 5 / 3, 0, 0, 0, 0, 2 / 3, 4 / 3])
+    assert out[13] == 2.0
+
+
+def test_gaps_at_the_ends_fade():
+    known = np.array([False, False, True, False])
+    out = bridge_gaps(np.full((4, 1), 3.0), known, max_gap=10, fade=1)[:, 0]
+    np.testing.assert_allclose(out, [0.0, 1.5, 3.0, 1.5])
+
+
+def test_columns_are_the_left_arm_and_fingers():
+    cols = reach_columns()
+    assert int(cols.sum()) == 6 * (3 + 12)
+    assert not cols[-3:].any()  # never the bow
+
+
+def test_tips_reach_a_semitone_higher(clean):
+    """Every stopped note a semitone up: the playing tips land on the new contact points, the
+    right arm, the bow and the body do not move, and the unstopped frames move continuously."""
+    f0 = targets_for_motion(clean).f0_hz * 2.0 ** (1.0 / 12.0)
+    targets = targets_from_f0(f0)
+    objective = PhysicsObjective.for_motion(clean, dtype=torch.float64)
+    x = to_model_vector(clean).double()
+    tg = objective.frame_targets(targets, reference=x)
+    assert tg.stopped.sum() > 10
+    out = reach_contacts(objective, x, tg, ReachConfig())
+    fk, _ = objective.fk(out)
+    rows = torch.arange(len(x))
+    tips = fk.fingertips[rows, torch.as_tensor(LEFT_TIPS)[tg.playing.clamp_min(0)]]
+    miss = (tips - tg.contact).norm(dim=-1)[tg.stopped]
+    fk0, _ = objective.fk(x)
+    before = (fk0.fingertips[rows, torch.as_tensor(LEFT_TIPS)[tg.playing.clamp_min(0)]]
+              - tg.contact).norm(dim=-1)[tg.stopped]
+    assert before.mean() > 5e-3 and miss.max() < 1e-4, (before.mean(), miss.max())
+    changed = (out - x).abs() > 1e-12
+    assert not changed[:, ~reach_columns()].any()
+    # No frame's pose jumps more than the stopped frames' own motion asks for.
+    step = (out[1:] - out[:-1]).abs().max()
+    assert step < (x[1:] - x[:-1]).abs().max() + 0.2

@@ -53,6 +53,9 @@ class GenerateConfig:
     # demo (scripts/bench_refine.py --generate).
     guide: GuidanceConfig = field(default_factory=GuidanceConfig)
     refine_steps: int = 80
+    # The projection's SDF active sets are chosen afresh every this many steps: a hand that
+    # the solve moves more than the active band would otherwise sink into the neck unseen.
+    refine_round_steps: int = 40
     refine_block_frames: int = 1800  # longer motions are projected in overlapping blocks
 
     def windows_at_once(self) -> tuple[int, int]:
@@ -314,8 +317,9 @@ def generate_detailed(audio: str | Path | None = None,
         # Short: tangent-plane SDF costs between exact queries, one check at the end.
         refined, info = refine_in_blocks(motion, targets, RefineConfig(
             steps=config.refine_steps, min_steps=config.refine_steps,
-            check_every=config.refine_steps, objective=ObjectiveConfig(sdf_mode="linear"),
-            device=config.device), block_frames=config.refine_block_frames)
+            check_every=max(1, min(config.refine_round_steps, config.refine_steps)),
+            objective=ObjectiveConfig(sdf_mode="linear"), device=config.device),
+            block_frames=config.refine_block_frames)
         lap("refine")
         result = Generation(refined, targets, resting, motion, info, guide, timings)
     return result

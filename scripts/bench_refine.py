@@ -13,8 +13,9 @@ compilation and imports are excluded (one warm-up refinement of a second first).
 run per recording: plain, post-hoc projection only (`--no-guide`), guided sampling + post-hoc
 projection, and guided sampling alone (`--refine-steps 0`). Features are computed once and cut
 to `--max-seconds`; their time counts towards generation. Prints the check's figures (without
-MuJoCo) and the objective per frame of each result, the time of each part, and what guidance
-and projection add to the plain generation time (the target: at most 50 %).
+MuJoCo), the projection steps taken and the objective per frame of each result, the time of
+each part, and what guidance and projection add to the plain generation time (the target: at
+most 50 %).
 """
 
 from __future__ import annotations
@@ -112,7 +113,7 @@ def bench_generate(args) -> None:
         print(f"{'mode':<18} {'sample s':>8} {'guide s':>7} {'targets s':>9} {'refine s':>8} "
               f"{'+ % gen':>7} {'+ % wall':>8} {'FCD mm':>7} {'BSD mm':>7} {'pitch':>6} "
               f"{'string':>6} {'pen mm':>7} {'pen fr':>6} {'jerk':>6} {'fails':>5} "
-              f"{'objective':>9}")
+              f"{'steps':>5} {'objective':>9}")
         plain_s = plain_sampling = None
         for name, mode in modes.items():
             config = gen.GenerateConfig(seed=args.seed, steps=args.ddim_steps, **mode["config"])
@@ -129,10 +130,11 @@ def bench_generate(args) -> None:
             added = 100.0 * (guide_s + refine_s) / plain_s
             wall = 100.0 * (t["sampling"] - plain_sampling + refine_s) / plain_s
             f = _figures(r.motion, r.targets)
+            steps = r.refine_info.steps if r.refine_info is not None else 0
             print(f"{name:<18} {t['sampling']:8.2f} {guide_s:7.2f} {t['targets']:9.2f} "
                   f"{refine_s:8.2f} {added:7.0f} {wall:8.0f} {f['fcd']:7.2f} {f['bsd']:7.2f} "
                   f"{f['pitch']:6.1%} {f['string']:6.1%} {f['pen_mm']:7.1f} "
-                  f"{f['pen_frames']:6.1%} {f['jerk']:6.1f} {f['fails']:5d} "
+                  f"{f['pen_frames']:6.1%} {f['jerk']:6.1f} {f['fails']:5d} {steps:5d} "
                   f"{f['objective']:9.1f}", flush=True)
         print(f"plain generation: {plain_s:.2f} s (features + sampling + targets)")
 

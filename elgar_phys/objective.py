@@ -273,6 +273,37 @@ class SDFPairs:
         return d - offset, row
 
 
+class NearPairs:
+    """Segment pairs between two capsule sets, costed only where they came within `band` of
+    contact at the last refresh (as `SDFPairs` does for the meshes): the hands are seldom near
+    the torso, the bow or the other strings, and costing every pair of every frame at every
+    step was a third of the penetration terms' time."""
+
+    def __init__(self, band: float):
+        self.band = band
+        self.index: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+        self.shape: tuple[int, ...] = ()
+
+    def __call__(self, a0: torch.Tensor, a1: torch.Tensor, a_radius: torch.Tensor,
+                 b0: torch.Tensor, b1: torch.Tensor, b_radius: torch.Tensor, refresh: bool
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Clearance (K,) of the active pairs of capsules a (n, P) and b (n, Q) or, shared by
+        every frame, (Q,); with their frame (K,) and b index (K,)."""
+        shared = b0.dim() == 2
+        shape = (*a0.shape[:2], b0.shape[-2])
+        if refresh or self.index is None or shape != self.shape:
+            self.shape = shape
+            with torch.no_grad():
+                lead = (None,) if shared else (slice(None), None)
+                d = (segment_distance(a0[:, :, None], a1[:, :, None], b0[lead], b1[lead])
+                     - a_radius[:, None] - b_radius)
+                self.index = torch.nonzero(d < self.band, as_tuple=True)
+        f, i, j = self.index
+        q0, q1 = (b0[j], b1[j]) if shared else (b0[f, j], b1[f, j])
+        clear = segment_distance(a0[f, i], a1[f, i], q0, q1) - a_radius[i] - b_radius[j]
+        return clear, f, j
+
+
 # ---- the objective ----------------------------------------------------------------------------
 
 
@@ -307,6 +338,7 @@ class PhysicsObjective:
 
         self.layout = primitive_layout(self.body)
         self._sdf_pairs: dict[str, SDFPairs] = {}
+        self._near_pairs: dict[str, NearPairs] = {}
         self._calls = 0
 
     @classmethod
@@ -521,6 +553,11 @@ class PhysicsObjective:
         m = m * -torch.sign((m * self.front).sum(-1, keepdim=True))
         return ((frog[..., None, :] - self.bridge) * m).sum(-1)
 
+    def _near(self, key: str) -> NearPairs:
+        if key not in self._near_pairs:
+            self._near_pairs[key] = NearPairs(self.config.active_band_m)
+        return self._near_pairs[key]
+
     def _pairs(self, key: str, radius: np.ndarray, margin: float | np.ndarray, sdf_key: str,
                samples: int) -> SDFPairs:
         if key not in self._sdf_pairs:
@@ -571,25 +608,24 @@ class PhysicsObjective:
             holder = lay.capsules(exclude=("right_index", "right_middle", "right_ring",
                                            "right_pinky", "right_thumb"))
             br = torch.as_tensor(lay.bow_radius, dtype=a.dtype, device=a.device)
-            d = segment_distance(posed.bow_a[:, :, None], posed.bow_b[:, :, None],
-                                 a[:, None, holder], b[:, None, holder])
-            clear = d - br[:, None] - r[holder] - m
-            terms["penetration/bow-body"] = hinge_sq_mm(clear).sum() / n
+            clear, _, _ = self._near("bow-body")(posed.bow_a, posed.bow_b, br, a[:, holder],
+                                                 b[:, holder], r[holder], refresh)
+            terms["penetration/bow-body"] = hinge_sq_mm(clear - m).sum() / n
         fingers = lay.capsules(groups=("hand",), side="left")
-        d = segment_distance(a[:, fingers, None], b[:, fingers, None], self.nut, self.bridge)
-        clear = d - r[fingers, None] - self.string_r - m
+        clear, f, j = self._near("fingers-other_strings")(
+            a[:, fingers], b[:, fingers], r[fingers], self.nut, self.bridge, self.string_r,
+            refresh)
         played = torch.nn.functional.one_hot(tg.string.clamp_min(0), 4).bool()
         played &= (tg.string >= 0)[:, None]
-        other = ~played.repeat(B, 1)[:, None, :]
-        terms["penetration/fingers-other_strings"] = (hinge_sq_mm(clear) * other).sum() / n
+        other = ~played.repeat(B, 1)[f, j]
+        terms["penetration/fingers-other_strings"] = (hinge_sq_mm(clear - m) * other).sum() / n
         names = lay.capsule_names
         arms = np.concatenate([hand, [i for i, nm in enumerate(names) if nm.endswith("_elbow")]])
         torso = np.asarray([i for i, nm in enumerate(names)
                             if nm in ("spine1", "spine2", "spine3", "chest", "pelvis")])
-        d = segment_distance(a[:, arms, None], b[:, arms, None], a[:, None, torso],
-                             b[:, None, torso])
-        clear = d - r[arms, None] - r[torso] - m
-        terms["penetration/self"] = hinge_sq_mm(clear).sum() / n
+        clear, _, _ = self._near("self")(a[:, arms], b[:, arms], r[arms], a[:, torso],
+                                         b[:, torso], r[torso], refresh)
+        terms["penetration/self"] = hinge_sq_mm(clear - m).sum() / n
         feet = lay.capsules(groups=("foot",))
         low = torch.minimum(a[:, feet, 2], b[:, feet, 2]) - r[feet] - cfg.floor_z_m - m
         terms["floor"] = hinge_sq_mm(low).sum() / n

@@ -144,6 +144,8 @@ class ObjectiveConfig:
     refresh_every: int = 5  # calls between active-set refreshes (and exact queries if linear)
     floor_z_m: float = 0.0
     correction_scale_mm: float = 1.0  # accelerations of the change above this cost linearly
+    max_blip_frames: int = 2  # f0 excursions this short that return get no finger target,
+    blip_semitones: int = 2  # ... if they reach this far from the note
 
 
 # ---- targets per frame -----------------------------------------------------------------------
@@ -170,6 +172,31 @@ class FrameTargets:
     @property
     def num_frames(self) -> int:
         return int(self.playing.shape[0])
+
+
+def _blips(keys: np.ndarray, max_frames: int, min_jump: int = 1) -> np.ndarray:
+    """(T,) bool: excursions of at most `max_frames` frames away from a key (≥ 0) that the
+    frames on both sides share (A B A, A B C A) and that reach at least `min_jump` from it (a
+    vibrato flickering across a semitone's rounding stays); a passage A B C, a glide, is
+    kept."""
+    keys = np.asarray(keys)
+    edges = np.flatnonzero(np.diff(keys)) + 1
+    starts = np.r_[0, edges]
+    ends = np.r_[edges, len(keys)]
+    out = np.zeros(len(keys), dtype=bool)
+    for a in range(1, len(starts) - 1):
+        before = keys[starts[a - 1]]
+        if before < 0:
+            continue
+        for b in range(a, len(starts) - 1):
+            if ends[b] - starts[a] > max_frames:
+                break
+            if keys[starts[b + 1]] == before:
+                away = keys[starts[a]:ends[b]]
+                if np.abs(away[away >= 0] - before).max(initial=0) >= min_jump:
+                    out[starts[a]:ends[b]] = True
+                break
+    return out
 
 
 def _runs_majority(labels: np.ndarray, keys: np.ndarray) -> np.ndarray:
@@ -403,13 +430,19 @@ class PhysicsObjective:
         stopped = chosen >= 0
         s = np.maximum(chosen, 0)
         rows = np.arange(t)
+        semis = np.where(stopped, np.round(-12 * np.log2(np.nan_to_num(frac[rows, s], nan=1.0)
+                                                         .clip(1e-3, 1.0))), -1)
+        string = np.where(is_open, open_cand.argmax(1), chosen)  # the bow's, blips included
+        # A frame or two off the note and back is an f0 blip: chasing it would throw the hand a
+        # few centimetres and back (into the neck, as it happened). Glides are followed.
+        blip = _blips(np.where(stopped, chosen * 100 + semis, -1), self.config.max_blip_frames,
+                      self.config.blip_semitones)
+        stopped &= ~blip
+        semis = np.where(stopped, semis, -1)
         point = np.where(stopped[:, None], np.nan_to_num(cand[rows, s]), 0.0)
         tip_d = np.linalg.norm(tips[:, list(PLAYING_TIPS)] - point[:, None], axis=-1)
         playing = np.where(stopped, tip_d.argmin(1), -1)
-        semis = np.where(stopped, np.round(-12 * np.log2(np.nan_to_num(frac[rows, s], nan=1.0)
-                                                         .clip(1e-3, 1.0))), -1)
         playing = np.where(stopped, _runs_majority(playing, chosen * 100 + semis), -1)
-        string = np.where(is_open, open_cand.argmax(1), chosen)
         r = np.asarray(self.geom.string_radius)[s] + self.config.fingertip_pad_m
         contact = point - r[:, None] * np.asarray(self.geom.axis_front)
         like = dict(dtype=self.dtype, device=self.device)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from elgar_phys.objective import NearPairs, hinge_sq_mm, segment_distance
@@ -50,3 +51,37 @@ def test_segments_shared_by_every_frame_and_a_new_shape_refreshes():
     assert frame.max() < 10
     torch.testing.assert_close(hinge_sq_mm(clear).sum(),
                                _dense(a0[:10], a1[:10], ra, nut, bridge, rs))
+
+
+def test_an_f0_blip_gets_no_finger_target_and_a_glide_does():
+    from elgar_phys.cli import demo_motion_path
+    from elgar_phys.motion import load_motion, to_model_vector
+    from elgar_phys.objective import PhysicsObjective
+    from elgar_phys.targets import targets_for_motion, targets_from_f0
+
+    motion = load_motion(demo_motion_path())
+    objective = PhysicsObjective.for_motion(motion)
+    x = to_model_vector(motion).float()
+    f0 = targets_for_motion(motion).f0_hz.copy()
+    plain = objective.frame_targets(targets_from_f0(f0), reference=x)
+    stopped = plain.stopped.numpy()
+    # The demo's notes (a scale in whole tones) last four frames: a minor third up on the
+    # third frame of a stopped one, and back.
+    note = np.round(12 * np.log2(np.maximum(f0, 1.0) / 440.0))
+    a = next(k for k in range(len(f0) - 4) if stopped[k:k + 4].all()
+             and (note[k:k + 4] == note[k]).all() and (k == 0 or note[k - 1] != note[k]))
+    f0[a + 2] *= 2.0 ** (3.0 / 12.0)
+    blip = objective.frame_targets(targets_from_f0(f0), reference=x)
+    assert blip.stopped[a:a + 4].tolist() == [True, True, False, True]
+    assert (blip.string[a:a + 4] == plain.string[a:a + 4]).all()  # the bow keeps its string
+    assert blip.stopped.sum() == plain.stopped.sum() - 1
+    # A semitone's flicker (vibrato across the rounding) is followed.
+    f0 = targets_for_motion(motion).f0_hz.copy()
+    f0[a + 2] *= 2.0 ** (1.0 / 12.0)
+    assert objective.frame_targets(targets_from_f0(f0), reference=x).stopped[a:a + 4].all()
+    # A glide (two notes in a row, each a frame long, then a third) is followed.
+    f0 = targets_for_motion(motion).f0_hz.copy()
+    f0[a + 2] *= 2.0 ** (1.0 / 12.0)
+    f0[a + 3] *= 2.0 ** (2.0 / 12.0)
+    glide = objective.frame_targets(targets_from_f0(f0), reference=x)
+    assert glide.stopped[a:a + 4].all()

@@ -174,15 +174,19 @@ class FrameTargets:
         return int(self.playing.shape[0])
 
 
+def _run_bounds(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(starts, ends) of the runs of equal values in `keys` (ends exclusive)."""
+    edges = np.flatnonzero(np.diff(np.asarray(keys))) + 1
+    return np.r_[0, edges], np.r_[edges, len(keys)]
+
+
 def _blips(keys: np.ndarray, max_frames: int, min_jump: int = 1) -> np.ndarray:
     """(T,) bool: excursions of at most `max_frames` frames away from a key (≥ 0) that the
     frames on both sides share (A B A, A B C A) and that reach at least `min_jump` from it (a
     vibrato flickering across a semitone's rounding stays); a passage A B C, a glide, is
     kept."""
     keys = np.asarray(keys)
-    edges = np.flatnonzero(np.diff(keys)) + 1
-    starts = np.r_[0, edges]
-    ends = np.r_[edges, len(keys)]
+    starts, ends = _run_bounds(keys)
     out = np.zeros(len(keys), dtype=bool)
     for a in range(1, len(starts) - 1):
         before = keys[starts[a - 1]]
@@ -202,14 +206,10 @@ def _blips(keys: np.ndarray, max_frames: int, min_jump: int = 1) -> np.ndarray:
 def _runs_majority(labels: np.ndarray, keys: np.ndarray) -> np.ndarray:
     """Per run of equal `keys`, the most frequent non-negative label (a note keeps its finger)."""
     out = labels.copy()
-    start = 0
-    for i in range(1, len(keys) + 1):
-        if i == len(keys) or keys[i] != keys[start]:
-            seg = labels[start:i]
-            good = seg[seg >= 0]
-            if good.size:
-                out[start:i] = np.bincount(good).argmax()
-            start = i
+    for a, b in zip(*_run_bounds(keys), strict=True):
+        good = labels[a:b][labels[a:b] >= 0]
+        if good.size:
+            out[a:b] = np.bincount(good).argmax()
     return out
 
 
@@ -435,14 +435,12 @@ class PhysicsObjective:
         string = np.where(is_open, open_cand.argmax(1), chosen)  # the bow's, blips included
         # A frame or two off the note and back is an f0 blip: chasing it would throw the hand a
         # few centimetres and back (into the neck, as it happened). Glides are followed.
-        blip = _blips(np.where(stopped, chosen * 100 + semis, -1), self.config.max_blip_frames,
-                      self.config.blip_semitones)
-        stopped &= ~blip
-        semis = np.where(stopped, semis, -1)
+        note = np.where(stopped, chosen * 100 + semis, -1)
+        stopped &= ~_blips(note, self.config.max_blip_frames, self.config.blip_semitones)
         point = np.where(stopped[:, None], np.nan_to_num(cand[rows, s]), 0.0)
         tip_d = np.linalg.norm(tips[:, list(PLAYING_TIPS)] - point[:, None], axis=-1)
         playing = np.where(stopped, tip_d.argmin(1), -1)
-        playing = np.where(stopped, _runs_majority(playing, chosen * 100 + semis), -1)
+        playing = np.where(stopped, _runs_majority(playing, note), -1)
         r = np.asarray(self.geom.string_radius)[s] + self.config.fingertip_pad_m
         contact = point - r[:, None] * np.asarray(self.geom.axis_front)
         like = dict(dtype=self.dtype, device=self.device)

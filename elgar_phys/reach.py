@@ -98,19 +98,19 @@ def reach_contacts(objective: PhysicsObjective, x: torch.Tensor, targets: FrameT
                        known[before], known[after])
     play = targets.playing.cpu().numpy()[nearest]
     tip_row = torch.as_tensor(np.asarray(LEFT_TIPS)[play], device=x.device)
-    with torch.no_grad():
-        fk, _ = objective.fk(x)
-        start = fk.fingertips[rows, tip_row]
-    shift = (targets.contact - start).cpu().double().numpy()
-    shift = bridge_gaps(shift, stopped, config.max_gap_frames, config.fade_frames)
-    goal = start + torch.as_tensor(shift, dtype=start.dtype, device=start.device)
-    moving = torch.as_tensor(np.abs(shift).sum(1) > 0, device=x.device)
     cols = reach_columns(x.device).to(x.dtype)
     eye = torch.eye(3, dtype=x.dtype, device=x.device)
+    goal = moving = None
     for _ in range(config.iterations):
         xr = x.detach().requires_grad_(True)
         fk, _ = objective.fk(xr)
         tip = fk.fingertips[rows, tip_row]
+        if goal is None:  # from the unmoved tips
+            start = tip.detach()
+            shift = bridge_gaps((targets.contact - start).cpu().double().numpy(), stopped,
+                                config.max_gap_frames, config.fade_frames)
+            goal = start + torch.as_tensor(shift, dtype=start.dtype, device=start.device)
+            moving = torch.as_tensor(np.abs(shift).sum(1) > 0, device=x.device)
         residual = (goal - tip).detach() * moving[:, None]
         jac = torch.stack([torch.autograd.grad(tip[:, k].sum(), xr, retain_graph=k < 2)[0]
                            for k in range(3)], 1) * cols  # (T, 3, 309)

@@ -20,7 +20,7 @@ import torch
 
 from elgar_phys import skeleton
 from elgar_phys.check import CheckConfig, CheckReport, Thresholds, check_motion
-from elgar_phys.motion import Motion, MotionError, to_model_vector
+from elgar_phys.motion import MODEL_DIM, Motion, MotionError, to_model_vector
 from elgar_phys.objective import (
     BODY_JOINTS_AWAY_FROM_HANDS,
     NUM_MODEL_JOINTS,
@@ -108,7 +108,7 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
         raise MotionError("refinement needs the bow: the motion has no bow_dir")
     start = time.perf_counter()
     if targets is None:
-        targets = targets_for_motion(motion) or targets_from_f0(np.zeros(motion.num_frames))
+        targets = _own_targets(motion)
     if contact_string is None:
         contact_string = motion.contact_string
     objective = PhysicsObjective.for_motion(motion, config=config.objective,
@@ -161,10 +161,9 @@ def refine_in_blocks(motion: Motion, targets: PlayingTargets | None = None,
 
     start = time.perf_counter()
     if targets is None:
-        targets = targets_for_motion(motion) or targets_from_f0(np.zeros(t))
-    x = to_model_vector(motion).numpy().astype(np.float64)
+        targets = _own_targets(motion)
     weight = np.zeros(t)
-    blended = np.zeros_like(x)
+    blended = np.zeros((t, MODEL_DIM))
     info = RefineInfo(0, 0.0, True, None, {})
     step = block_frames - overlap_frames
     for a in range(0, t - overlap_frames, step):
@@ -184,6 +183,11 @@ def refine_in_blocks(motion: Motion, targets: PlayingTargets | None = None,
         info.history += block_info.history
     info.seconds = time.perf_counter() - start
     return motion_from_vector(torch.as_tensor(blended / weight[:, None]), motion), info
+
+
+def _own_targets(motion: Motion) -> PlayingTargets:
+    """The targets a motion carries (its f0 or contacts), or none to play (physics only)."""
+    return targets_for_motion(motion) or targets_from_f0(np.zeros(motion.num_frames))
 
 
 def _optimizer(x: torch.Tensor, config: RefineConfig) -> torch.optim.Optimizer:

@@ -26,6 +26,29 @@ class FKResult:
     tip: torch.Tensor | None  # (..., 3), None without a bow direction
 
 
+@dataclass(frozen=True)
+class _Level:
+    joints: torch.Tensor  # joints at this depth of the tree
+    parent_slots: torch.Tensor  # each one's parent, as an index into the level above
+
+
+def _levels(parents: tuple[int, ...], device: torch.device) -> list[_Level]:
+    depth = [0] * len(parents)
+    for j, p in enumerate(parents):  # parents precede their children
+        depth[j] = 0 if p < 0 else depth[p] + 1
+    levels: list[_Level] = []
+    above: list[int] = []
+    for d in range(max(depth) + 1):
+        joints = [j for j in range(len(parents)) if depth[j] == d]
+        slots = [above.index(parents[j]) for j in joints] if d else [0]
+        levels.append(_Level(torch.tensor(joints, device=device),
+                             torch.tensor(slots, device=device)))
+        above = joints
+    if len(levels[0].joints) != 1:
+        raise ValueError("the skeleton must have one root")
+    return levels
+
+
 class BodyModel:
     """Rest skeleton of one body shape, ready for FK on a given dtype and device."""
 
@@ -38,7 +61,11 @@ class BodyModel:
         parents = np.asarray(skeleton.PARENTS)
         offsets = J - np.where(parents[:, None] >= 0, J[np.maximum(parents, 0)], 0.0)
         self.parents = skeleton.PARENTS
+        self.levels = _levels(self.parents, self.device)
+        order = torch.cat([level.joints for level in self.levels])
+        self.levels_inverse = torch.argsort(order)
         self.offsets = torch.as_tensor(offsets, dtype=dtype, device=self.device)
+        self.level_offsets = [self.offsets[level.joints][..., None] for level in self.levels]
         self.tip_offsets = torch.as_tensor(skeleton.fingertip_offsets(J), dtype=dtype,
                                            device=self.device)
         self.tip_parents = torch.as_tensor(skeleton.FINGERTIP_PARENTS, device=self.device)
@@ -60,17 +87,17 @@ class BodyModel:
             rotations = axis_angle_to_matrix(rotations)
         rotations = rotations.to(self.dtype)
         trans = trans.to(self.dtype)
-        glob_r: list[torch.Tensor] = []
-        glob_p: list[torch.Tensor] = []
-        for j, parent in enumerate(self.parents):
-            if parent < 0:
-                glob_r.append(rotations[..., j, :, :])
-                glob_p.append(self.offsets[j] + trans)
-            else:
-                glob_r.append(glob_r[parent] @ rotations[..., j, :, :])
-                glob_p.append(glob_p[parent] + (glob_r[parent] @ self.offsets[j][:, None])[..., 0])
-        R = torch.stack(glob_r, -3)
-        P = torch.stack(glob_p, -2)
+        # One batched product per depth of the tree (13 for SMPL-X) instead of one per joint:
+        # at a few hundred frames the per-operation overhead, forward and backward, dominates.
+        root = self.levels[0].joints
+        glob_r = [rotations[..., root, :, :]]
+        glob_p = [self.offsets[root] + trans[..., None, :]]
+        for level, offsets in zip(self.levels[1:], self.level_offsets[1:], strict=True):
+            parent_r = glob_r[-1][..., level.parent_slots, :, :]
+            glob_r.append(parent_r @ rotations[..., level.joints, :, :])
+            glob_p.append(glob_p[-1][..., level.parent_slots, :] + (parent_r @ offsets)[..., 0])
+        R = torch.cat(glob_r, -3)[..., self.levels_inverse, :, :]
+        P = torch.cat(glob_p, -2)[..., self.levels_inverse, :]
         tips = P[..., self.tip_parents, :] + (
             R[..., self.tip_parents, :, :] @ self.tip_offsets[:, :, None]
         )[..., 0]

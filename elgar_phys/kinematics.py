@@ -62,8 +62,9 @@ class BodyModel:
         offsets = J - np.where(parents[:, None] >= 0, J[np.maximum(parents, 0)], 0.0)
         self.parents = skeleton.PARENTS
         self.levels = _levels(self.parents, self.device)
-        order = torch.cat([level.joints for level in self.levels])
-        self.levels_inverse = torch.argsort(order)
+        self.levels_order = torch.cat([level.joints for level in self.levels])
+        self.levels_inverse = torch.argsort(self.levels_order)
+        self.level_sizes = [len(level.joints) for level in self.levels]
         self.offsets = torch.as_tensor(offsets, dtype=dtype, device=self.device)
         self.level_offsets = [self.offsets[level.joints][..., None] for level in self.levels]
         self.tip_offsets = torch.as_tensor(skeleton.fingertip_offsets(J), dtype=dtype,
@@ -88,16 +89,20 @@ class BodyModel:
         rotations = rotations.to(self.dtype)
         trans = trans.to(self.dtype)
         # One batched product per depth of the tree (13 for SMPL-X) instead of one per joint:
-        # at a few hundred frames the per-operation overhead, forward and backward, dominates.
-        root = self.levels[0].joints
-        glob_r = [rotations[..., root, :, :]]
-        glob_p = [self.offsets[root] + trans[..., None, :]]
-        for level, offsets in zip(self.levels[1:], self.level_offsets[1:], strict=True):
-            parent_r = glob_r[-1][..., level.parent_slots, :, :]
-            glob_r.append(parent_r @ rotations[..., level.joints, :, :])
-            glob_p.append(glob_p[-1][..., level.parent_slots, :] + (parent_r @ offsets)[..., 0])
-        R = torch.cat(glob_r, -3)[..., self.levels_inverse, :, :]
-        P = torch.cat(glob_p, -2)[..., self.levels_inverse, :]
+        # at a few hundred frames the per-operation overhead, forward and backward, dominates
+        # (and index_select's backward, a scatter-add, costs less than fancy indexing's).
+        jd = rotations.dim() - 3  # the joint dimension
+        local = torch.index_select(rotations, jd, self.levels_order).split(self.level_sizes, jd)
+        glob_r = [local[0]]
+        glob_p = [self.offsets[self.levels[0].joints] + trans[..., None, :]]
+        for level, rot, offsets in zip(self.levels[1:], local[1:], self.level_offsets[1:],
+                                       strict=True):
+            parent_r = torch.index_select(glob_r[-1], jd, level.parent_slots)
+            glob_r.append(parent_r @ rot)
+            glob_p.append(torch.index_select(glob_p[-1], jd, level.parent_slots)
+                          + (parent_r @ offsets)[..., 0])
+        R = torch.index_select(torch.cat(glob_r, jd), jd, self.levels_inverse)
+        P = torch.index_select(torch.cat(glob_p, jd), jd, self.levels_inverse)
         tips = P[..., self.tip_parents, :] + (
             R[..., self.tip_parents, :, :] @ self.tip_offsets[:, :, None]
         )[..., 0]
@@ -109,3 +114,18 @@ class BodyModel:
         return FKResult(joints=P, rotations=R, fingertips=tips, frog=frog, tip=tip)
 
     __call__ = forward
+
+    def forward_joint_by_joint(self, rotations: torch.Tensor, trans: torch.Tensor
+                               ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(world rotations, world positions) of local rotations (..., 55, 3, 3), one joint at
+        a time down the tree: the plain definition `forward` is tested and timed against."""
+        glob_r: list[torch.Tensor] = []
+        glob_p: list[torch.Tensor] = []
+        for j, parent in enumerate(self.parents):
+            if parent < 0:
+                glob_r.append(rotations[..., j, :, :])
+                glob_p.append(self.offsets[j] + trans)
+            else:
+                glob_r.append(glob_r[parent] @ rotations[..., j, :, :])
+                glob_p.append(glob_p[parent] + (glob_r[parent] @ self.offsets[j][:, None])[..., 0])
+        return torch.stack(glob_r, -3), torch.stack(glob_p, -2)

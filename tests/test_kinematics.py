@@ -94,3 +94,19 @@ def test_smplx_model_option_uses_the_packages_joints(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "smplx", fake)
     body = BodyModel.from_betas(None, smplx_model_dir=str(tmp_path), dtype=torch.float64)
     np.testing.assert_allclose(body.joints_rest_np, expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_level_by_level_fk_equals_joint_by_joint(dtype):
+    body = BodyModel.from_betas(dtype=dtype)
+    aa, trans = _random_pose(16, seed=5)
+    from elgar_phys.rotations import axis_angle_to_matrix
+
+    rot = axis_angle_to_matrix(aa).to(dtype).requires_grad_(True)
+    fk = body(rot, trans.to(dtype))
+    R, P = body.forward_joint_by_joint(rot, trans.to(dtype))
+    assert torch.equal(fk.rotations, R) and torch.equal(fk.joints, P)
+    w = torch.randn(P.shape, generator=torch.Generator().manual_seed(1), dtype=dtype)
+    (g_levels,) = torch.autograd.grad((fk.joints * w).sum(), rot)
+    (g_joints,) = torch.autograd.grad((P * w).sum(), rot)
+    torch.testing.assert_close(g_levels, g_joints)

@@ -49,7 +49,7 @@ class GenerateConfig:
     batch_windows: int | None = None
     # With refine: physics guidance of the sampler, then `refine_steps` L-BFGS steps of post-hoc
     # projection (elgar_phys.refine; 0: none). 80 bring implied pitch to ~97 % on the shipped
-    # model's samples; on one CPU thread they add ~30 % to a 20-s generation, ~70 % to the 6.5-s
+    # model's samples; on one CPU thread they add ~25 % to a 20-s generation, ~45 % to the 6.5-s
     # demo (scripts/bench_refine.py --generate).
     guide: GuidanceConfig = field(default_factory=GuidanceConfig)
     refine_steps: int = 80
@@ -57,6 +57,12 @@ class GenerateConfig:
     # the solve moves more than the active band would otherwise sink into the neck unseen.
     refine_round_steps: int = 40
     refine_block_frames: int = 1800  # longer motions are projected in overlapping blocks
+    # The projection's joint-acceleration weight (elgar_phys.objective.ObjectiveWeights). A
+    # sample's notes change fast and its jitter is the sampler's: in 80 steps the objective's
+    # 0.15 (set for captured performances, whose jerk it keeps) holds the hand back from its
+    # shifts; held-out pieces, projection alone: implied pitch 95.4 / 94.5 / 93.9 % at 0.02 /
+    # 0.05 / 0.15, the demo's jerk 175 / 121 / ~70 against 163 unrefined.
+    refine_acceleration: float = 0.05
 
     def windows_at_once(self) -> tuple[int, int]:
         """(chunk_windows, batch_windows) with the device's defaults filled in."""
@@ -311,14 +317,15 @@ def generate_detailed(audio: str | Path | None = None,
     lap("targets")
     result = Generation(motion, targets, resting, guidance=guide, timings=timings)
     if refine and config.refine_steps > 0:
-        from elgar_phys.objective import ObjectiveConfig
+        from elgar_phys.objective import ObjectiveConfig, ObjectiveWeights
         from elgar_phys.refine import RefineConfig, refine_in_blocks
 
         # Short: tangent-plane SDF costs between exact queries, one check at the end.
         refined, info = refine_in_blocks(motion, targets, RefineConfig(
             steps=config.refine_steps, min_steps=config.refine_steps,
             check_every=max(1, min(config.refine_round_steps, config.refine_steps)),
-            objective=ObjectiveConfig(sdf_mode="linear"), device=config.device),
+            objective=ObjectiveConfig(sdf_mode="linear", weights=ObjectiveWeights(
+                acceleration=config.refine_acceleration)), device=config.device),
             block_frames=config.refine_block_frames)
         lap("refine")
         result = Generation(refined, targets, resting, motion, info, guide, timings)

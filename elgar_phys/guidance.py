@@ -48,8 +48,11 @@ class GuidanceConfig:
     start: float = 0.35  # guide only below this fraction of the diffusion time
     max_norm: float = 0.5  # cap on each frame's step (norm over its 309 normalised components)
     every: int = 8  # guide every k-th eligible step, counted back from the last
-    # Default: elgar_phys.objective's, with tangent-plane SDF costs (the active set is
-    # re-selected by an exact query at every guided step, so they are exact there too).
+    # Default: elgar_phys.objective's without its joint-acceleration term, with tangent-plane
+    # SDF costs (the active set is re-selected by an exact query at every guided step, so they
+    # are exact there too). A plain gradient step on a stiff acceleration cost overshoots and
+    # turns the sampler's frame-to-frame jitter over instead of damping it (jerk of guided-only
+    # samples 3-4x); smoothing is the projection's job.
     objective: ObjectiveConfig | None = None
 
     def __post_init__(self) -> None:
@@ -81,6 +84,12 @@ class GuidanceConfig:
         return [wi if (last - i) % self.every == 0 else 0.0 for i, wi in enumerate(w)]
 
 
+def default_guidance_objective() -> ObjectiveConfig:
+    from elgar_phys.objective import ObjectiveConfig, ObjectiveWeights
+
+    return ObjectiveConfig(sdf_mode="linear", weights=ObjectiveWeights(acceleration=0.0))
+
+
 def targets_window(targets: PlayingTargets, start: int, length: int) -> PlayingTargets:
     """The targets of clip frames start .. start + length − 1; frames past the clip are
     unvoiced and have no candidate."""
@@ -107,10 +116,10 @@ class SamplingGuidance:
                  timesteps: list[int], total_steps: int,
                  objective: PhysicsObjective | None = None, device: str = "cpu"):
         if objective is None:
-            from elgar_phys.objective import ObjectiveConfig, PhysicsObjective
+            from elgar_phys.objective import PhysicsObjective
 
-            objective = PhysicsObjective(
-                config=config.objective or ObjectiveConfig(sdf_mode="linear"), device=device)
+            objective = PhysicsObjective(config=config.objective or default_guidance_objective(),
+                                         device=device)
         self.config, self.targets, self.normalizer = config, targets, normalizer
         self.objective = objective
         self.weights = config.step_weights(list(timesteps), total_steps)

@@ -113,7 +113,10 @@ class ObjectiveWeights:
     penetration: float = 100.0  # every pair class of the check (cello SDF, bow, self, strings)
     floor: float = 5.0
     velocity: float = 0.0  # joint velocity, mm/frame
-    acceleration: float = 0.02  # joint acceleration, mm/frame²
+    # Joint acceleration, mm/frame²: it keeps a correction from adding jerk (a captured
+    # performance refined at 0.02 had its jerk grow 83 %, at 0.15 5 %; scripts/
+    # refine_reference.py). generate --refine uses less (GenerateConfig.refine_acceleration).
+    acceleration: float = 0.15
     correction_smooth: float = 0.25  # acceleration of the change from the reference
     closeness: float = 0.05  # body joints away from the hands, from the reference
     hand_closeness: float = 0.002  # hand joints, fingertips and the bow tip
@@ -146,6 +149,7 @@ class ObjectiveConfig:
     correction_scale_mm: float = 1.0  # accelerations of the change above this cost linearly
     max_blip_frames: int = 2  # f0 excursions this short that return get no finger target,
     blip_semitones: int = 2  # ... if they reach this far from the note
+    max_string_excursion_frames: int = 8  # shorter visits to another string stay on the first
 
 
 # ---- targets per frame -----------------------------------------------------------------------
@@ -210,6 +214,21 @@ def _runs_majority(labels: np.ndarray, keys: np.ndarray) -> np.ndarray:
         good = labels[a:b][labels[a:b] >= 0]
         if good.size:
             out[a:b] = np.bincount(good).argmax()
+    return out
+
+
+def _string_excursions(chosen: np.ndarray, allowed: np.ndarray, max_frames: int) -> np.ndarray:
+    """`chosen` with visits of at most `max_frames` frames to another string between two runs on
+    one string (A B A) put back on that string, on the frames where it can stop the pitch."""
+    out = chosen.copy()
+    starts, ends = _run_bounds(chosen)
+    for i in range(1, len(starts) - 1):
+        home = out[starts[i] - 1]  # as put back already: A B A B A ends on A
+        if (home < 0 or chosen[starts[i]] in (-1, home) or chosen[starts[i + 1]] != home
+                or ends[i] - starts[i] > max_frames):
+            continue
+        frames = np.arange(starts[i], ends[i])
+        out[frames[allowed[frames, home]]] = home
     return out
 
 
@@ -422,6 +441,10 @@ class PhysicsObjective:
         d = np.linalg.norm(tips[:, :, None] - np.nan_to_num(cand)[:, None], axis=-1)
         d = np.where(stop_mask[:, None], d, np.inf).min(1)  # (T, 4) per string
         chosen = np.where(np.isfinite(d).any(1), d.argmin(1), -1)
+        # Frame by frame the nearest candidate flickers between strings (a hand 2 cm off lies
+        # between two): a few frames on another string and back would throw the hand across
+        # and leave the bow, which cannot follow that fast, on the first.
+        chosen = _string_excursions(chosen, stop_mask, self.config.max_string_excursion_frames)
         if contact_string is not None:
             cs = np.full(t, -1)
             cs[:min(t, len(contact_string))] = np.asarray(contact_string)[:t]

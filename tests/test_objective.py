@@ -1,4 +1,4 @@
-"""The objective's active sets: costing near pairs only changes no cost and no gradient."""
+"""The objective: active sets change no cost and no gradient; targets per frame."""
 
 from __future__ import annotations
 
@@ -85,3 +85,23 @@ def test_an_f0_blip_gets_no_finger_target_and_a_glide_does():
     f0[a + 3] *= 2.0 ** (2.0 / 12.0)
     glide = objective.frame_targets(targets_from_f0(f0), reference=x)
     assert glide.stopped[a:a + 4].all()
+
+
+def test_a_short_visit_to_another_string_goes_back_to_the_first():
+    from elgar_phys.objective import _string_excursions
+
+    A, D, G = 3, 2, 1
+    chosen = np.array([A] * 5 + [D] * 4 + [A] * 5 + [D] * 12 + [A] * 3 + [G, D] + [A] * 3
+                      + [-1] * 2 + [D] * 2 + [A] * 3)
+    allowed = np.ones((len(chosen), 4), dtype=bool)
+    out = _string_excursions(chosen, allowed, max_frames=8)
+    assert (out[:14] == A).all()  # four frames on D and back: A throughout
+    assert (out[14:26] == D).all()  # a passage on D longer than the limit stays
+    assert out[29:31].tolist() == [G, D]  # A G D A: not one visit, kept
+    assert out[36:38].tolist() == [D, D]  # after a rest the hand may start anywhere
+    # Frames the home string cannot stop keep their own string.
+    allowed[6, A] = False
+    assert _string_excursions(chosen, allowed, 8)[5:9].tolist() == [A, D, A, A]
+    # A B A B A, each visit short, ends on A.
+    flicker = np.array([A] * 3 + [D] * 4 + [A] * 4 + [D] * 4 + [A] * 3)
+    assert (_string_excursions(flicker, np.ones((18, 4), bool), 8) == A).all()

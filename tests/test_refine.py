@@ -66,8 +66,9 @@ def test_clean_motion_stays_put(clean):
     out, info = refine_motion(clean, targets, RefineConfig(steps=10, stop_when_passing=False))
     assert info.steps == 10
     dev = joint_deviation_mm(clean, out)
-    # The acceleration term smooths the performer's quickest moves a little (the hands most).
-    assert dev["body_mm"] < 0.5 and dev["hands_mm"] < 2.0, dev
+    # Forced on, the acceleration term smooths the performer's quickest moves (bow changes,
+    # shifts): the hands most, ~4 mm in 10 steps; the body under a millimetre.
+    assert dev["body_mm"] < 1.0 and dev["hands_mm"] < 5.0, dev
 
 
 def _plant_finger_in_fingerboard(m: Motion, frames: range, depth: float) -> Motion:
@@ -322,9 +323,11 @@ def test_cli_refines_and_never_overwrites_the_input(clean, tmp_path, capsys):
     assert main(["refine", str(src), "-o", str(out), "--no-mujoco", "--steps", "5"]) == 0
     text = capsys.readouterr().out
     assert "in.npz (before)" in text and "out.npz (after)" in text and "PASS" in text
+    assert "refined in 0 steps" in text  # it passed as it was
     assert src.read_bytes() == before
     refined = load_motion(out)
     assert refined.num_frames == clean.num_frames
+    np.testing.assert_allclose(refined.poses, clean.poses, atol=1e-6)
     np.testing.assert_array_equal(refined.contact_string, clean.contact_string)
 
 

@@ -79,7 +79,9 @@ def run(args: argparse.Namespace) -> int:
     before = check_motion(motion, targets, config=report_config, thresholds=thresholds,
                           name=f"{args.motion.name} (before)")
     print(format_report(before))
-    config = RefineConfig(steps=args.steps, thresholds=thresholds, progress=args.progress)
+    # A motion that passes as it is comes back untouched (checked before the first step).
+    config = RefineConfig(steps=args.steps, min_steps=0, thresholds=thresholds,
+                          progress=args.progress)
     refined, info = refine_motion(motion, targets, config)
     save_motion(refined, out)
     after = check_motion(refined, targets, config=report_config, thresholds=thresholds,

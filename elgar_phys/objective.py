@@ -274,7 +274,9 @@ class SDFPairs:
         A = a.detach().reshape(-1, 3).cpu().double().numpy()
         B = b.detach().reshape(-1, 3).cpu().double().numpy()
         r = np.tile(self.radius, m)
-        clear = self.sdf.capsule_clearance(A, B, r, samples=self.samples)
+        # Capsules c apart are one body part in consecutive frames: their searches start from
+        # each other's results (speed only).
+        clear = self.sdf.capsule_clearance(A, B, r, samples=self.samples, per_frame=c)
         near = np.flatnonzero(clear < self.band)
         if not near.size:
             empty = torch.zeros(0, dtype=torch.long, device=a.device)

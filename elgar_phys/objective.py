@@ -217,6 +217,29 @@ def _runs_majority(labels: np.ndarray, keys: np.ndarray) -> np.ndarray:
     return out
 
 
+def _pitch_keys(targets: PlayingTargets, t: int) -> np.ndarray:
+    """(t,) the semitone of each voiced frame's f0 (MIDI numbers), −1 elsewhere."""
+    f0 = np.zeros(t)
+    n = min(t, targets.num_frames)
+    f0[:n] = np.where(targets.voiced[:n], targets.f0_hz[:n], 0.0)
+    keys = np.round(12 * np.log2(np.where(f0 > 0, f0, 1.0) / 440.0)) + 69
+    return np.where(f0 > 0, keys, -1).astype(int)
+
+
+def _string_per_note(chosen: np.ndarray, keys: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """Per run of one pitch, its most frequent string among those that can stop it throughout
+    (frames of runs that no such string serves keep their own)."""
+    out = chosen.copy()
+    for a, b in zip(*_run_bounds(keys), strict=True):
+        own = chosen[a:b][chosen[a:b] >= 0]
+        if keys[a] < 0 or not own.size:
+            continue
+        votes = np.bincount(own, minlength=allowed.shape[1]) * allowed[a:b].all(0)
+        if votes.max() > 0:
+            out[a:b] = np.where(chosen[a:b] >= 0, votes.argmax(), chosen[a:b])
+    return out
+
+
 def _string_excursions(chosen: np.ndarray, allowed: np.ndarray, max_frames: int) -> np.ndarray:
     """`chosen` with visits of at most `max_frames` frames to another string between two runs on
     one string (A B A) put back on that string, on the frames where it can stop the pitch."""
@@ -443,15 +466,17 @@ class PhysicsObjective:
         d = np.linalg.norm(tips[:, :, None] - np.nan_to_num(cand)[:, None], axis=-1)
         d = np.where(stop_mask[:, None], d, np.inf).min(1)  # (T, 4) per string
         chosen = np.where(np.isfinite(d).any(1), d.argmin(1), -1)
-        # Frame by frame the nearest candidate flickers between strings (a hand 2 cm off lies
-        # between two): a few frames on another string and back would throw the hand across
-        # and leave the bow, which cannot follow that fast, on the first.
-        chosen = _string_excursions(chosen, stop_mask, self.config.max_string_excursion_frames)
         if contact_string is not None:
             cs = np.full(t, -1)
             cs[:min(t, len(contact_string))] = np.asarray(contact_string)[:t]
             ok = (cs >= 0) & stop_mask[np.arange(t), np.maximum(cs, 0)]
             chosen = np.where(ok, cs, chosen)
+        # Frame by frame the nearest candidate flickers between strings (a hand 2 cm off lies
+        # between two), and a sample's own strings may change within a held note: a note keeps
+        # its string, and a few frames on another string and back would throw the hand across
+        # and leave the bow, which cannot follow that fast, on the first.
+        chosen = _string_per_note(chosen, _pitch_keys(targets, t), stop_mask)
+        chosen = _string_excursions(chosen, stop_mask, self.config.max_string_excursion_frames)
         stopped = chosen >= 0
         s = np.maximum(chosen, 0)
         rows = np.arange(t)

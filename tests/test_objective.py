@@ -105,3 +105,17 @@ def test_a_short_visit_to_another_string_goes_back_to_the_first():
     # A B A B A, each visit short, ends on A.
     flicker = np.array([A] * 3 + [D] * 4 + [A] * 4 + [D] * 4 + [A] * 3)
     assert (_string_excursions(flicker, np.ones((18, 4), bool), 8) == A).all()
+
+
+def test_a_held_note_keeps_one_string():
+    from elgar_phys.objective import _string_per_note
+
+    C, G = 0, 1
+    keys = np.array([48] * 10 + [50] * 4 + [-1] * 2)  # a held note, the next, a rest
+    chosen = np.array([C] * 4 + [G] * 6 + [C] * 4 + [-1] * 2)
+    allowed = np.ones((16, 4), dtype=bool)
+    out = _string_per_note(chosen, keys, allowed)
+    assert (out[:10] == G).all() and (out[10:14] == C).all() and (out[14:] == -1).all()
+    # A string that cannot stop the note on every frame of it gets no vote.
+    allowed[2, G] = False
+    assert (_string_per_note(chosen, keys, allowed)[:10] == C).all()

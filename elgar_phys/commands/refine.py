@@ -38,6 +38,7 @@ def run(args: argparse.Namespace) -> int:
     from elgar_phys.audio import AudioError, PitchConfig
     from elgar_phys.check import CheckConfig, Thresholds, check_motion
     from elgar_phys.motion import load_motion, save_motion
+    from elgar_phys.objective import ObjectiveConfig
     from elgar_phys.refine import RefineConfig, joint_deviation_mm, refine_motion
     from elgar_phys.report import format_report
     from elgar_phys.targets import overlap_warning, targets_for_motion, targets_from_audio
@@ -80,8 +81,11 @@ def run(args: argparse.Namespace) -> int:
                           name=f"{args.motion.name} (before)")
     print(format_report(before))
     # A motion that passes as it is comes back untouched (checked before the first step).
+    # Tangent-plane SDF costs between the exact queries of each 20-step round: on the shared
+    # real sample 43 s, implied pitch 97.0 %, against 68 s and 94.5 % with an exact query at
+    # every step (scripts/refine_reference.py --sdf-mode linear|tape).
     config = RefineConfig(steps=args.steps, min_steps=0, thresholds=thresholds,
-                          progress=args.progress)
+                          objective=ObjectiveConfig(sdf_mode="linear"), progress=args.progress)
     refined, info = refine_motion(motion, targets, config)
     save_motion(refined, out)
     after = check_motion(refined, targets, config=report_config, thresholds=thresholds,

@@ -51,8 +51,8 @@ class GuidanceConfig:
     # Default: elgar_phys.objective's without its joint-acceleration term, with tangent-plane
     # SDF costs (the active set is re-selected by an exact query at every guided step, so they
     # are exact there too). A plain gradient step on a stiff acceleration cost overshoots and
-    # turns the sampler's frame-to-frame jitter over instead of damping it (jerk of guided-only
-    # samples 3-4x); smoothing is the projection's job.
+    # turns the sampler's frame-to-frame jitter over instead of damping it (guided-only demo
+    # jerk 728 m/s³ at weight 0.2, 245 without the term); smoothing is the projection's job.
     objective: ObjectiveConfig | None = None
 
     def __post_init__(self) -> None:

@@ -94,7 +94,7 @@ class BodyModel:
         jd = rotations.dim() - 3  # the joint dimension
         local = torch.index_select(rotations, jd, self.levels_order).split(self.level_sizes, jd)
         glob_r = [local[0]]
-        glob_p = [self.offsets[self.levels[0].joints] + trans[..., None, :]]
+        glob_p = [self.level_offsets[0][..., 0] + trans[..., None, :]]
         for level, rot, offsets in zip(self.levels[1:], local[1:], self.level_offsets[1:],
                                        strict=True):
             parent_r = torch.index_select(glob_r[-1], jd, level.parent_slots)

@@ -47,6 +47,10 @@ class GenerateConfig:
     # bench_sampling_memory.py), 256 and 64 on a GPU.
     chunk_windows: int | None = None
     batch_windows: int | None = None
+    # The denoiser's matrix work: "float32", "bfloat16" (autocast; the DDIM arithmetic and the
+    # blend stay float32) or "auto": bfloat16 on a GPU and on CPUs with native bfloat16
+    # (AVX512-BF16, AMX), float32 elsewhere. scripts/bench_sampling.py --precision compares.
+    precision: str = "auto"
     # With refine: physics guidance of the sampler, then `refine_steps` L-BFGS steps of post-hoc
     # projection (elgar_phys.refine; 0: none). 80 bring implied pitch to ~97 % on the shipped
     # model's samples; on one CPU thread they add ~25 % to a 20-s generation, ~45 % to the 6.5-s
@@ -77,6 +81,27 @@ class GenerateConfig:
             raise UsageError("--refine-steps must be at least 0")
         if not np.isfinite(self.guidance) or self.guidance < 0:
             raise UsageError("--guidance must be a number >= 0")
+        if self.precision not in PRECISIONS:
+            raise UsageError(f"--precision must be one of {', '.join(PRECISIONS)}")
+
+    def compute_dtype(self) -> torch.dtype:
+        """The dtype of the denoiser's matrix work on `device` (resolving "auto")."""
+        if self.precision != "auto":
+            return getattr(torch, self.precision)
+        return torch.bfloat16 if native_bfloat16(self.device) else torch.float32
+
+
+PRECISIONS = ("auto", "float32", "bfloat16")
+
+
+def native_bfloat16(device: str | torch.device) -> bool:
+    """Whether bfloat16 matrix products run natively (faster than float32) on `device`."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type == "cpu":
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    return False
 
 
 # --- where models and the demo recording live -----------------------------------------------
@@ -167,12 +192,17 @@ def sample_motion_vectors(model: LoadedModel, features: np.ndarray, config: Gene
     g = torch.Generator(device=device)
     g.manual_seed(config.seed)
     chunk_windows, batch_windows = config.windows_at_once()
-    with torch.no_grad():
-        x = sample_long(model.denoiser, model.diffusion, audio, window=window,
-                        overlap=min(config.overlap, window - 1), steps=config.steps,
-                        guidance=config.guidance, generator=g,
-                        chunk_windows=chunk_windows, batch_windows=batch_windows,
-                        progress=progress, chunk_guidance=chunk_guidance)
+    denoiser = model.denoiser
+    previous, denoiser.compute_dtype = denoiser.compute_dtype, config.compute_dtype()
+    try:
+        with torch.no_grad():
+                x = sample_long(denoiser, model.diffusion, audio, window=window,
+                            overlap=min(config.overlap, window - 1), steps=config.steps,
+                            guidance=config.guidance, generator=g,
+                            chunk_windows=chunk_windows, batch_windows=batch_windows,
+                            progress=progress, chunk_guidance=chunk_guidance)
+    finally:
+        denoiser.compute_dtype = previous
     return model.motion_normalizer.denormalize(x.float()).cpu()
 
 

@@ -2,6 +2,7 @@
 
     .venv/bin/python scripts/bench_generate.py                      # CPU, + CUDA when present
     .venv/bin/python scripts/bench_generate.py --devices cpu --lengths 10 60
+    .venv/bin/python scripts/bench_generate.py --devices cpu --precision float32 bfloat16
 
 Each (device, length) runs in its own process so the memory peak is that run's: resident set
 (VmHWM, the loaded model and libraries included) on CPU, torch's allocator peak on CUDA.
@@ -9,7 +10,8 @@ Time splits into features (decode, log-mel, chroma, CREPE f0, contact candidates
 (long-form DDIM with CFG) and the rest (model vectors to a motion, FK and contact targets).
 CPU runs the default model (the shipped one, or a freshly initialised "compact" denoiser of
 the same size when none is shipped: speed does not depend on the weights); CUDA the "paper"
-configuration (~55 M parameters). Both use DDIM 50 steps and guidance 2 unless told otherwise.
+configuration (~55 M parameters). Both use DDIM 50 steps and guidance 2 unless told otherwise,
+and the denoiser's precision that `generate` picks (`GenerateConfig.precision`, "auto").
 """
 
 from __future__ import annotations
@@ -85,7 +87,7 @@ def load_model(device: str, config: str, checkpoint: str | None):
 
 
 def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str | None,
-            steps: int, guidance: float) -> dict:
+            steps: int, guidance: float, precision: str = "auto") -> dict:
     import torch
 
     from elgar_phys.features import features_from_file
@@ -105,8 +107,9 @@ def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str
     t0 = time.perf_counter()
     feats = features_from_file(wav, model.feature_spec, device=device)
     t1 = time.perf_counter()
-    vectors = sample_motion_vectors(model, feats, GenerateConfig(
-        steps=steps, guidance=guidance, device=device))
+    gen_config = GenerateConfig(steps=steps, guidance=guidance, device=device,
+                                precision=precision)
+    vectors = sample_motion_vectors(model, feats, gen_config)
     if device.startswith("cuda"):
         torch.cuda.synchronize()
     t2 = time.perf_counter()
@@ -116,7 +119,8 @@ def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str
     peak_mb = (torch.cuda.max_memory_allocated() / 2**20 if device.startswith("cuda")
                else resident_peak_mb())
     return {"seconds": seconds, "device": device, "model": source, "steps": steps,
-            "guidance": guidance, "features_s": t1 - t0, "sampling_s": t2 - t1,
+            "guidance": guidance, "precision": str(gen_config.compute_dtype()).split(".")[-1],
+            "features_s": t1 - t0, "sampling_s": t2 - t1,
             "rest_s": t3 - t2, "total_s": t3 - t0,
             "motion_s_per_s": seconds / (t3 - t0), "peak_mb": peak_mb,
             "threads": torch.get_num_threads()}
@@ -137,6 +141,8 @@ def main() -> None:
     parser.add_argument("--one", type=float, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--wav", type=Path, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--device", default="cpu", help=argparse.SUPPRESS)
+    parser.add_argument("--precision", nargs="+", default=["auto"],
+                        help="auto | float32 | bfloat16 (several: each in turn, per length)")
     parser.add_argument("--config", default="default", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one is not None:  # worker: one measurement, one JSON line
@@ -145,7 +151,8 @@ def main() -> None:
         if args.threads:
             torch.set_num_threads(args.threads)
         print(json.dumps(run_one(args.wav, args.one, args.device, args.config,
-                                 args.checkpoint, args.steps, args.guidance)))
+                                 args.checkpoint, args.steps, args.guidance,
+                                 args.precision[0])))
         return
     import torch
 
@@ -159,11 +166,11 @@ def main() -> None:
     wavs = {s: synthetic_recording(s, Path(tmp.name) / f"audio_{s:g}.wav") for s in args.lengths}
     for device in devices:
         config = args.cuda_config if device.startswith("cuda") else args.cpu_config
-        for seconds in args.lengths:
+        for seconds, precision in ((s, p) for s in args.lengths for p in args.precision):
             cmd = [sys.executable, __file__, "--one", str(seconds), "--wav", str(wavs[seconds]),
                    "--device", device,
                    "--config", config, "--steps", str(args.steps), "--guidance",
-                   str(args.guidance)]
+                   str(args.guidance), "--precision", precision]
             if args.checkpoint:
                 cmd += ["--checkpoint", args.checkpoint]
             if args.threads:
@@ -177,7 +184,7 @@ def main() -> None:
             print(f"{device:<6} {seconds:>8g} {r['features_s']:>11.2f} {r['sampling_s']:>11.2f} "
                   f"{r['rest_s']:>7.2f} {r['total_s']:>8.2f} {r['motion_s_per_s']:>11.2f} "
                   f"{r['peak_mb']:>9.0f}  {r['model']}, DDIM {r['steps']}, w {r['guidance']:g}"
-                  f", {r['threads']} threads", flush=True)
+                  f", {r['precision']}, {r['threads']} threads", flush=True)
     tmp.cleanup()
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))

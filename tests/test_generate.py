@@ -122,3 +122,17 @@ def test_missing_default_model_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setattr(gen, "default_model_dir", lambda: tmp_path / "default_model")
     with pytest.raises(CheckpointError, match="no trained model 'default' shipped"):
         gen.resolve_checkpoint()
+
+
+def test_precision_setting_resolves_and_rejects_unknown_names() -> None:
+    import torch
+
+    from elgar_phys.errors import UsageError
+    from elgar_phys.generate import GenerateConfig, native_bfloat16
+
+    assert GenerateConfig(precision="float32").compute_dtype() == torch.float32
+    assert GenerateConfig(precision="bfloat16").compute_dtype() == torch.bfloat16
+    auto = GenerateConfig().compute_dtype()
+    assert auto == (torch.bfloat16 if native_bfloat16("cpu") else torch.float32)
+    with pytest.raises(UsageError):
+        GenerateConfig(precision="float16")

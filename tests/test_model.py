@@ -98,3 +98,32 @@ def test_normalizer_round_trip() -> None:
     assert torch.isfinite(z).all()  # the zero std is floored
     with pytest.raises(ValueError):
         norm.normalize(torch.zeros(2, 4))
+
+
+def test_cpu_attention_matches_the_fused_kernel() -> None:
+    import torch.nn.functional as F
+
+    from elgar_phys.model.denoiser import Attention
+
+    torch.manual_seed(0)
+    attn = Attention(32, 4, 0.0).eval()
+    x, ctx = torch.randn(2, 15, 32), torch.randn(2, 11, 32)
+    q = attn.q(x).view(2, 15, 4, 8).transpose(1, 2)
+    k, v = attn.keys_values(ctx)
+    fused = F.scaled_dot_product_attention(q, k, v)
+    expected = attn.out(fused.transpose(1, 2).reshape(2, 15, 32))
+    assert torch.allclose(attn(x, ctx), expected, atol=1e-6)
+
+
+def test_bfloat16_compute_keeps_the_output_dtype_and_stays_close() -> None:
+    cfg = DenoiserConfig.named("tiny", audio_dim=7)
+    model = _randomised(cfg)
+    x, a, t = torch.randn(2, 20, cfg.motion_dim), torch.randn(2, 20, 7), torch.tensor([10, 900])
+    with torch.no_grad():
+        full = model(x, t, a)
+        model.compute_dtype = torch.bfloat16
+        half = model(x, t, a)
+        model.compute_dtype = torch.float32  # the same as None: no autocast
+        again = model(x, t, a)
+    assert half.dtype == torch.float32 and torch.equal(again, full)
+    assert 0 < (half - full).abs().max() < 0.05 * full.abs().max()

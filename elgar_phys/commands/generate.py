@@ -29,7 +29,8 @@ def _run(args: argparse.Namespace) -> int:
     from elgar_phys.generate import GenerateConfig, generate_detailed
 
     config = GenerateConfig(seed=args.seed, guidance=args.guidance, steps=args.steps,
-                            device=args.device, **_refine_options(args))
+                            device=args.device, precision=args.precision,
+                            **_refine_options(args))
     checkpoint = resolve_checkpoint(args.checkpoint, args.config)
     with _Progress() as progress:
         result = generate_detailed(args.audio, args.features, checkpoint, config,
@@ -122,6 +123,9 @@ def register(subparsers) -> None:
     p.add_argument("--features", type=Path, default=None,
                    help="precomputed (T, F) features .npy instead of audio")
     p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
+    p.add_argument("--precision", choices=("auto", "float32", "bfloat16"), default="auto",
+                   help="the denoiser's matrix work (auto: bfloat16 where the device runs it "
+                        "natively)")
     p.add_argument("--refine", action="store_true",
                    help="physics guidance of the sampler, then a short post-hoc projection "
                         "(elgar_phys.guidance, elgar_phys.refine)")

@@ -12,6 +12,7 @@ null condition that replaces the encoded audio sequence and its pooled vector.
 from __future__ import annotations
 
 import math
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, fields
 
 import torch
@@ -100,8 +101,16 @@ class Attention(nn.Module):
         h = self.heads
         q = self.q(x).view(B, T, h, W // h).transpose(1, 2)
         k, v = self.keys_values(context) if kv is None else kv
-        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training
-                                           else 0.0)
+        dropout = self.dropout if self.training else 0.0
+        if q.device.type == "cpu":
+            # On the CPU the fused kernel is slower than the plain product for sequences this
+            # short (one 5-s window: 1.7x in float32, 2.5x in bfloat16; scripts/
+            # bench_sampling.py --compare-attention). The softmax runs in float32 either way.
+            scores = (q @ k.transpose(-1, -2)) * (W // h) ** -0.5
+            weights = torch.softmax(scores, dim=-1, dtype=torch.float32).to(v.dtype)
+            y = F.dropout(weights, dropout, training=True) @ v if dropout else weights @ v
+        else:
+            y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout)
         return self.out(y.transpose(1, 2).reshape(B, T, W))
 
 
@@ -221,11 +230,24 @@ class Denoiser(nn.Module):
         self.blocks = nn.ModuleList(DiTBlock(w, config.heads, config.ff_mult, config.dropout)
                                     for _ in range(config.depth))
         self.final = FinalLayer(w, config.motion_dim)
+        # Inference only: the matrix work in this dtype (autocast; the output keeps x_t's
+        # dtype). None: the inputs' own. Set by the sampler's caller (GenerateConfig.precision).
+        self.compute_dtype: torch.dtype | None = None
+
+    def _compute(self, device: torch.device):
+        if self.compute_dtype in (None, torch.float32):
+            return nullcontext()
+        return torch.autocast(device.type, dtype=self.compute_dtype)
 
     def encode_audio(self, audio: torch.Tensor, drop_cond: torch.Tensor | None = None
                      ) -> EncodedAudio:
         """(B, T, audio_dim) normalised features -> EncodedAudio; rows with drop_cond get the
         learned null condition instead (their audio is ignored)."""
+        with self._compute(audio.device):
+            return self._encode_audio(audio, drop_cond)
+
+    def _encode_audio(self, audio: torch.Tensor, drop_cond: torch.Tensor | None
+                      ) -> EncodedAudio:
         B, T = audio.shape[:2]
         w = self.config.width
         drop = None if drop_cond is None else drop_cond.to(device=audio.device, dtype=torch.bool)
@@ -243,11 +265,17 @@ class Denoiser(nn.Module):
 
     def cache_keys(self, audio: EncodedAudio) -> EncodedAudio:
         """`audio` with every block's cross-attention keys and values computed once."""
-        kv = tuple(block.cross_attn.keys_values(audio.tokens) for block in self.blocks)
+        with self._compute(audio.tokens.device):
+            kv = tuple(block.cross_attn.keys_values(audio.tokens) for block in self.blocks)
         return EncodedAudio(audio.tokens, audio.pooled, kv)
 
     def forward_encoded(self, x_t: torch.Tensor, t: torch.Tensor, audio: EncodedAudio
                         ) -> torch.Tensor:
+        with self._compute(x_t.device):
+            return self._forward_encoded(x_t, t, audio).to(x_t.dtype)
+
+    def _forward_encoded(self, x_t: torch.Tensor, t: torch.Tensor, audio: EncodedAudio
+                         ) -> torch.Tensor:
         w = self.config.width
         pos = sinusoidal_embedding(torch.arange(x_t.shape[1], device=x_t.device), w)
         h = self.motion_in(x_t) + pos.to(x_t.dtype)

@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# One GPU call: finish (or resume) the 2-h synthetic set -> (first time: a 3-run throughput
+# probe that sets the schedule's length) -> train the three ablations side by side until END
+# seconds into the call -> export their EMA weights and the logs into $OUT.
+# Env: END, SYNTH_END, TRAIN_S (training seconds planned over all calls), BENCH=1.
+T0=$(date +%s); source scripts/gpu/env.sh
+END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
+ABL="no_icl hicl hicl_bicl"
+train_one() {  # ablation out seconds steps
+  python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $1 \
+    --batch-size $B --steps $4 --lr 4e-4 --warmup-steps 300 --ema-decay 0.999 \
+    --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \
+    --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress
+}
+left=$(( ${SYNTH_END:-$((END - 60))} - $(elapsed) ))
+if [ $left -gt 20 ]; then
+  timeout -s INT $left python3 -m elgar_phys.cli synth --out $DATA --hours $HOURS --seed 0 \
+      --device $DEVICE --jobs ${JOBS:-15} --batch-frames ${BATCH_FRAMES:-12000} \
+      --clip-seconds ${CLIP_S:-30} ${ITER:+--iterations $ITER} --no-progress >> $W/synth.log 2>&1
+  rc=$?; echo "synth rc=$rc at $(elapsed)s"; tail -2 $W/synth.log
+  if [ $rc != 0 ] && [ "${PARTIAL_OK:-0}" = 1 ]; then  # train on the clips finished so far
+    python3 -c "from elgar_phys.synth.dataset import BuildConfig, write_manifest as w; from pathlib import Path; print(w(Path('$DATA'), BuildConfig(hours=$HOURS, seed=0, clip_seconds=${CLIP_S:-30})))"
+  fi
+fi
+echo "clips: $(ls $DATA/clips/*.npz 2>/dev/null | wc -l)"
+if [ -f $DATA/manifest.json ] && [ ! -f $W/steps ]; then
+  for ab in $ABL; do train_one $ab $W/probe_$ab ${PROBE_S:-40} 100000 > $W/probe_$ab.log 2>&1 & done
+  wait; tail -2 $W/probe_hicl_bicl.log
+  python3 - > $W/steps <<'PY'
+import json, os
+rows = [json.loads(x) for x in open(os.environ["W"] + "/probe_hicl_bicl/log.jsonl") if x.strip()]
+rows = [x for x in rows if x.get("split") == "train"]
+steps_per_s = rows[-1]["samples_per_s"] / int(os.environ.get("BATCH", "64")) if rows else 3.0
+print(max(1000, int(steps_per_s * float(os.environ.get("TRAIN_S", "800")))))
+PY
+  echo "probe: $(tail -1 $W/probe_hicl_bicl/log.jsonl | cut -c1-200); STEPS=$(cat $W/steps) at $(elapsed)s"
+fi
+if [ -f $W/steps ]; then
+  left=$(( END - ${PACK_S:-40} - ${BENCH_S:-0} - $(elapsed) ))
+  if [ $left -gt 30 ]; then
+    for ab in $ABL; do
+      train_one $ab $W/runs/$ab $left $(cat $W/steps) >> $W/train_$ab.log 2>&1 &
+    done; wait
+    echo "train done at $(elapsed)s"; for ab in $ABL; do tail -1 $W/train_$ab.log; done
+  fi
+fi
+for ab in $ABL; do
+  c=$W/runs/$ab/checkpoints; [ -d $c ] || continue
+  last=$(ls -d $c/step_* | sort | tail -1)
+  python3 -m elgar_phys.checkpoint export $last $OUT/$ab > /dev/null && echo "$ab: $last"
+done
+if [ "${BENCH:-0}" = 1 ]; then
+  python3 scripts/bench_generate.py --devices ${BENCH_DEV:-cuda} --lengths ${BENCH_LEN:-10 60 180} \
+      --json $W/bench.json 2>&1 | tail -12
+fi
+tar czf $OUT/logs.tgz -C $W $(cd $W; ls -d *.log runs/*/log.jsonl steps bench.json 2>/dev/null)
+echo "end at $(elapsed)s"

@@ -49,7 +49,7 @@ class GenerateConfig:
     batch_windows: int | None = None
     # The denoiser's matrix work: "float32", "bfloat16" (autocast; the DDIM arithmetic and the
     # blend stay float32) or "auto": bfloat16 on a GPU and on CPUs with native bfloat16
-    # (AVX512-BF16, AMX), float32 elsewhere. scripts/bench_sampling.py --precision compares.
+    # (AVX512-BF16, AMX), float32 elsewhere. scripts/bench_generate.py --precision compares.
     precision: str = "auto"
     # With refine: physics guidance of the sampler, then `refine_steps` L-BFGS steps of post-hoc
     # projection (elgar_phys.refine; 0: none). 80 bring implied pitch to ~97 % on the shipped
@@ -196,7 +196,7 @@ def sample_motion_vectors(model: LoadedModel, features: np.ndarray, config: Gene
     previous, denoiser.compute_dtype = denoiser.compute_dtype, config.compute_dtype()
     try:
         with torch.no_grad():
-                x = sample_long(denoiser, model.diffusion, audio, window=window,
+            x = sample_long(denoiser, model.diffusion, audio, window=window,
                             overlap=min(config.overlap, window - 1), steps=config.steps,
                             guidance=config.guidance, generator=g,
                             chunk_windows=chunk_windows, batch_windows=batch_windows,

@@ -7,6 +7,8 @@ Times DDIM sampling with classifier-free guidance of one 5-s window (150 frames)
 Weights are random: speed does not depend on them. Prints wall time and the process's CPU
 time: on a machine others are loading, the CPU time is the steadier figure. --compare-key-cache
 times the window with and without the cached cross-attention keys, alternating, as a ratio.
+--compare-attention times the window with the CPU attention (`denoiser.softmax_attention`)
+and with PyTorch's fused kernel, in float32 and in bfloat16, alternating.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--long", type=float, default=0.0, help="seconds of long-form audio to time")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--compare-attention", action="store_true")
     ap.add_argument("--compare-key-cache", action="store_true",
                     help="also time the window with the keys recomputed at every step")
     args = ap.parse_args()
@@ -63,6 +66,8 @@ def main() -> None:
           f"CPU {min(cpus):.2f} s ({seconds / min(cpus):.1f}x real time)")
     if args.compare_key_cache:
         compare_key_cache(model, diffusion, audio, gen, args)
+    if args.compare_attention:
+        compare_attention(model, diffusion, audio, gen, args)
     if args.long > 0:
         feats = torch.randn(int(args.long * 30), audio_dim, device=args.device)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -72,6 +77,29 @@ def main() -> None:
         print(f"long-form, {args.long:.0f} s of audio (every frame in 5 windows): wall "
               f"{wall:.2f} s ({args.long / wall:.2f}x real time), CPU {cpu:.2f} s "
               f"({args.long / cpu:.2f}x real time)")
+
+
+def compare_attention(model: Denoiser, diffusion: Diffusion, audio: torch.Tensor,
+                      gen: torch.Generator, args: argparse.Namespace) -> None:
+    """CPU time of the window with the plain softmax product and with the fused kernel, in
+    float32 and bfloat16, runs interleaved."""
+    from elgar_phys.model.denoiser import Attention
+
+    for dtype in (torch.float32, torch.bfloat16):
+        model.compute_dtype = dtype
+        times: dict[bool, list[float]] = {True: [], False: []}
+        for _ in range(args.repeats):
+            for plain in (True, False):
+                Attention.plain_on_cpu = plain
+                c0 = time.process_time()
+                diffusion.ddim_sample(model, audio, steps=args.steps, guidance=args.guidance,
+                                      generator=gen.manual_seed(0))
+                times[plain].append(time.process_time() - c0)
+        plain, fused = min(times[True]), min(times[False])
+        print(f"attention, {str(dtype).split('.')[-1]}: CPU {plain:.2f} s with the plain "
+              f"softmax product, {fused:.2f} s with the fused kernel ({fused / plain:.2f}x)")
+    Attention.plain_on_cpu = True
+    model.compute_dtype = None
 
 
 def compare_key_cache(model: Denoiser, diffusion: Diffusion, audio: torch.Tensor,

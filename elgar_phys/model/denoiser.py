@@ -78,8 +78,22 @@ def sinusoidal_embedding(positions: torch.Tensor, dim: int, max_period: float = 
     return F.pad(emb, (0, dim - 2 * half))
 
 
+def softmax_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dropout: float = 0.0
+                      ) -> torch.Tensor:
+    """softmax(q kᵀ / √d) v with the softmax in float32: on the CPU, for sequences as short as
+    one 5-s window, a little faster than the fused kernel in bfloat16 and no slower in float32
+    (scripts/bench_sampling.py --compare-attention)."""
+    scores = (q @ k.transpose(-1, -2)) * q.shape[-1] ** -0.5
+    weights = torch.softmax(scores, dim=-1, dtype=torch.float32).to(v.dtype)
+    if dropout:
+        weights = F.dropout(weights, dropout, training=True)
+    return weights @ v
+
+
 class Attention(nn.Module):
     """Multi-head attention with separate query and key/value inputs (self or cross)."""
+
+    plain_on_cpu = True  # softmax_attention on the CPU, the fused kernel elsewhere
 
     def __init__(self, width: int, heads: int, dropout: float):
         super().__init__()
@@ -102,13 +116,8 @@ class Attention(nn.Module):
         q = self.q(x).view(B, T, h, W // h).transpose(1, 2)
         k, v = self.keys_values(context) if kv is None else kv
         dropout = self.dropout if self.training else 0.0
-        if q.device.type == "cpu":
-            # On the CPU the fused kernel is slower than the plain product for sequences this
-            # short (one 5-s window: 1.7x in float32, 2.5x in bfloat16; scripts/
-            # bench_sampling.py --compare-attention). The softmax runs in float32 either way.
-            scores = (q @ k.transpose(-1, -2)) * (W // h) ** -0.5
-            weights = torch.softmax(scores, dim=-1, dtype=torch.float32).to(v.dtype)
-            y = F.dropout(weights, dropout, training=True) @ v if dropout else weights @ v
+        if q.device.type == "cpu" and self.plain_on_cpu:
+            y = softmax_attention(q, k, v, dropout)
         else:
             y = F.scaled_dot_product_attention(q, k, v, dropout_p=dropout)
         return self.out(y.transpose(1, 2).reshape(B, T, W))

@@ -60,6 +60,8 @@ def _generate_modes(args) -> dict[str, dict]:
         ("start", args.guide_start), ("every", args.guide_every),
         ("max_norm", args.guide_max_norm)) if v is not None})
     steps = {} if args.refine_steps is None else {"refine_steps": args.refine_steps}
+    if args.refine_round_steps is not None:
+        steps["refine_round_steps"] = args.refine_round_steps
     return {"plain": {"refine": False, "config": {}},
             "post-hoc only": {"refine": True,
                               "config": {"guide": GuidanceConfig(enabled=False), **steps}},
@@ -153,6 +155,8 @@ def main() -> None:
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--ddim-steps", type=int, default=50)
     g.add_argument("--refine-steps", type=int, default=None)
+    g.add_argument("--refine-round-steps", type=int, default=None,
+                   help="projection steps between re-selections of the SDF active sets")
     g.add_argument("--guide-strength", type=float, default=None)
     g.add_argument("--guide-schedule", default=None)
     g.add_argument("--guide-start", type=float, default=None)

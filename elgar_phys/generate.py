@@ -192,17 +192,12 @@ def sample_motion_vectors(model: LoadedModel, features: np.ndarray, config: Gene
     g = torch.Generator(device=device)
     g.manual_seed(config.seed)
     chunk_windows, batch_windows = config.windows_at_once()
-    denoiser = model.denoiser
-    previous, denoiser.compute_dtype = denoiser.compute_dtype, config.compute_dtype()
-    try:
-        with torch.no_grad():
-            x = sample_long(denoiser, model.diffusion, audio, window=window,
-                            overlap=min(config.overlap, window - 1), steps=config.steps,
-                            guidance=config.guidance, generator=g,
-                            chunk_windows=chunk_windows, batch_windows=batch_windows,
-                            progress=progress, chunk_guidance=chunk_guidance)
-    finally:
-        denoiser.compute_dtype = previous
+    with torch.no_grad(), model.denoiser.computing_in(config.compute_dtype()) as denoiser:
+        x = sample_long(denoiser, model.diffusion, audio, window=window,
+                        overlap=min(config.overlap, window - 1), steps=config.steps,
+                        guidance=config.guidance, generator=g,
+                        chunk_windows=chunk_windows, batch_windows=batch_windows,
+                        progress=progress, chunk_guidance=chunk_guidance)
     return model.motion_normalizer.denormalize(x.float()).cpu()
 
 

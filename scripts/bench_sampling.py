@@ -86,20 +86,19 @@ def compare_attention(model: Denoiser, diffusion: Diffusion, audio: torch.Tensor
     from elgar_phys.model.denoiser import Attention
 
     for dtype in (torch.float32, torch.bfloat16):
-        model.compute_dtype = dtype
         times: dict[bool, list[float]] = {True: [], False: []}
-        for _ in range(args.repeats):
-            for plain in (True, False):
-                Attention.plain_on_cpu = plain
-                c0 = time.process_time()
-                diffusion.ddim_sample(model, audio, steps=args.steps, guidance=args.guidance,
-                                      generator=gen.manual_seed(0))
-                times[plain].append(time.process_time() - c0)
+        with model.computing_in(dtype):
+            for _ in range(args.repeats):
+                for plain in (True, False):
+                    Attention.plain_on_cpu = plain
+                    c0 = time.process_time()
+                    diffusion.ddim_sample(model, audio, steps=args.steps,
+                                          guidance=args.guidance, generator=gen.manual_seed(0))
+                    times[plain].append(time.process_time() - c0)
         plain, fused = min(times[True]), min(times[False])
         print(f"attention, {str(dtype).split('.')[-1]}: CPU {plain:.2f} s with the plain "
               f"softmax product, {fused:.2f} s with the fused kernel ({fused / plain:.2f}x)")
     Attention.plain_on_cpu = True
-    model.compute_dtype = None
 
 
 def compare_key_cache(model: Denoiser, diffusion: Diffusion, audio: torch.Tensor,

@@ -123,9 +123,9 @@ def register(subparsers) -> None:
     p.add_argument("--features", type=Path, default=None,
                    help="precomputed (T, F) features .npy instead of audio")
     p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
-    p.add_argument("--precision", choices=("auto", "float32", "bfloat16"), default="auto",
-                   help="the denoiser's matrix work (auto: bfloat16 where the device runs it "
-                        "natively)")
+    p.add_argument("--precision", default="auto",
+                   help="the denoiser's matrix work: auto (bfloat16 where the device runs it "
+                        "natively), float32 or bfloat16")
     p.add_argument("--refine", action="store_true",
                    help="physics guidance of the sampler, then a short post-hoc projection "
                         "(elgar_phys.guidance, elgar_phys.refine)")

@@ -12,7 +12,8 @@ null condition that replaces the encoded audio sequence and its pooled vector.
 from __future__ import annotations
 
 import math
-from contextlib import nullcontext
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass, fields
 
 import torch
@@ -242,6 +243,15 @@ class Denoiser(nn.Module):
         # Inference only: the matrix work in this dtype (autocast; the output keeps x_t's
         # dtype). None: the inputs' own. Set by the sampler's caller (GenerateConfig.precision).
         self.compute_dtype: torch.dtype | None = None
+
+    @contextmanager
+    def computing_in(self, dtype: torch.dtype | None) -> Iterator[Denoiser]:
+        """Within the block, the matrix work in `dtype` (`compute_dtype`); restored after."""
+        previous, self.compute_dtype = self.compute_dtype, dtype
+        try:
+            yield self
+        finally:
+            self.compute_dtype = previous
 
     def _compute(self, device: torch.device):
         if self.compute_dtype in (None, torch.float32):

@@ -1,4 +1,5 @@
-"""The bow: dimensions, and where it sits given the right hand and a frog→tip direction.
+"""The bow: dimensions, where it sits given the right hand and a frog→tip direction, and the
+plane in which its hair meets a string.
 
 The bow line frog→tip is the line of the hair (the paper's bow-string distance is measured to
 it); the stick runs above the hair on the side the caller names (the cello's
@@ -8,8 +9,13 @@ it); the stick runs above the hair on the side the caller names (the cello's
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from elgar_phys.cello import CelloGeometry
 
 
 @dataclass(frozen=True)
@@ -64,3 +70,102 @@ def bow_segments(bow: BowGeometry) -> tuple[BowSegment, ...]:
         BowSegment("stick", (-0.03, 0.0, bow.stick_offset_frog),
                    (L + 0.012, 0.0, bow.stick_offset_tip), bow.stick_radius_frog),
     )
+
+
+class HairSection(NamedTuple):
+    """The cross-section of the strings through a sounding point, and every tilt of the hair
+    touching the string there: tilt φ gives the direction cos φ·side − sin φ·front."""
+
+    point: np.ndarray  # (3,) the sounding point on the string's axis
+    side: np.ndarray  # (3,) across the strings, ⟂ the string
+    front: np.ndarray  # (3,) toward the cello's body, ⟂ the string
+    radius: float  # the string's
+    tilts: np.ndarray  # (K,) φ, rad
+    clearance: np.ndarray  # (K,) m: the hair's least clearance to the other strings
+
+    def plane(self, tilt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(contact point on the hair, direction, outward normal) of tilt φ."""
+        direction = np.cos(tilt) * self.side - np.sin(tilt) * self.front
+        normal = -np.sin(tilt) * self.side - np.cos(tilt) * self.front
+        return self.point + self.radius * normal, direction, normal
+
+
+def hair_section(geom: CelloGeometry, string: int, sounding_point_m: float) -> HairSection:
+    """`HairSection` of `string` at `sounding_point_m` from the bridge (tilts within ±1 rad)."""
+    e = geom.string_direction[string]
+    p = geom.bridge[string] + sounding_point_m * e
+    front = geom.axis_front - (geom.axis_front @ e) * e
+    front /= np.linalg.norm(front)
+    side = np.cross(front, e)
+    x, h = [], []
+    for i in range(len(geom.bridge)):
+        d = geom.string_direction[i]
+        q = geom.bridge[i] + ((p - geom.bridge[i]) @ e) / (d @ e) * d
+        x.append((q - p) @ side)
+        h.append(-(q - p) @ front)
+    x, h = np.array(x), np.array(h)
+    h0 = float(geom.string_radius[string])
+    phi = np.linspace(-1.0, 1.0, 4001)
+    others = [i for i in range(len(x)) if i != string]
+    clear = (h0 + np.sin(phi)[:, None] * x[others] - np.cos(phi)[:, None] * h[others]
+             - geom.string_radius[others])
+    return HairSection(p, side, front, h0, phi, clear.min(1))
+
+
+def bow_plane(geom: CelloGeometry, string: int, sounding_point_m: float,
+              outer_clearance_m: float = 0.005) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the hair meets `string`: (contact point on the hair, bow direction, outward normal).
+
+    In the cross-section through the sounding point the hair line touches the string from the
+    bow side and is tilted to clear the neighbours as far as possible (equal clearance for the
+    inner strings on the arched bridge; `outer_clearance_m` for C and A, with the least tilt).
+    """
+    sec = hair_section(geom, string, sounding_point_m)
+    score = np.minimum(sec.clearance, outer_clearance_m) - 1e-6 * np.abs(sec.tilts)
+    return sec.plane(float(sec.tilts[int(np.argmax(score))]))
+
+
+# The hair's tilt changes slowly along the string: one section per 0.1 mm of sounding point,
+# shared by every caller, the contact then slid to the exact point.
+_PLANE_STEP_M = 1e-4
+
+
+@lru_cache(maxsize=65536)
+def _bow_plane_cached(geom: CelloGeometry, string: int, step: int, outer_clearance_m: float
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return bow_plane(geom, string, step * _PLANE_STEP_M, outer_clearance_m)
+
+
+@lru_cache(maxsize=4096)
+def _hair_section_cached(geom: CelloGeometry, string: int, step: int) -> HairSection:
+    return hair_section(geom, string, step * _PLANE_STEP_M)
+
+
+def bow_plane_at(geom: CelloGeometry, string: int, sounding_point_m: float,
+                 outer_clearance_m: float = 0.005) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`bow_plane`, with the tilt of the nearest 0.1 mm step (cached)."""
+    step = int(round(sounding_point_m / _PLANE_STEP_M))
+    c, d, n = _bow_plane_cached(geom, string, step, outer_clearance_m)
+    return c + (sounding_point_m - step * _PLANE_STEP_M) * geom.string_direction[string], d, n
+
+
+def nearest_bow_plane(geom: CelloGeometry, string: int, sounding_point_m: float,
+                      direction: np.ndarray, min_clearance_m: float = 0.003
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """(contact point on the hair, unit direction) of the hair on `string` at the sounding
+    point, tilted as little from `direction` as clearing the neighbours by `min_clearance_m`
+    allows (the clearest tilt where none does). The direction keeps `direction`'s sense and
+    its slant along the string, so a sample's bow that already plays the string hardly moves."""
+    step = int(round(sounding_point_m / _PLANE_STEP_M))
+    sec = _hair_section_cached(geom, string, step)
+    e = geom.string_direction[string]
+    sense = 1.0 if direction @ sec.side >= 0.0 else -1.0
+    d = sense * np.asarray(direction, dtype=np.float64)
+    tilt = np.arctan2(-(d @ sec.front), d @ sec.side)
+    ok = sec.clearance >= min_clearance_m
+    best = (int(np.argmin(np.where(ok, np.abs(sec.tilts - tilt), np.inf))) if ok.any()
+            else int(np.argmax(sec.clearance)))
+    contact, plane_dir, _ = sec.plane(float(sec.tilts[best]))
+    contact = contact + (sounding_point_m - step * _PLANE_STEP_M) * e
+    out = sense * (plane_dir * np.linalg.norm(d - (d @ e) * e) + (d @ e) * e)
+    return contact, out / np.linalg.norm(out)

@@ -87,7 +87,11 @@ class GuidanceConfig:
 def default_guidance_objective() -> ObjectiveConfig:
     from elgar_phys.objective import ObjectiveConfig, ObjectiveWeights
 
-    return ObjectiveConfig(sdf_mode="linear", weights=ObjectiveWeights(acceleration=0.0))
+    # The bow terms at a tenth of the projection's: x̂0 is still far from any string, and the
+    # projection's weights let them swamp the capped gradient (the demo's guided-only BSD
+    # grew from 4.7 to 22.6 mm).
+    return ObjectiveConfig(sdf_mode="linear", weights=ObjectiveWeights(
+        acceleration=0.0, bow_string=1.0, bow_neighbours=2.0))
 
 
 def targets_window(targets: PlayingTargets, start: int, length: int) -> PlayingTargets:

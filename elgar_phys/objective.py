@@ -107,8 +107,13 @@ class ObjectiveWeights:
     contact: float = 10.0  # playing fingertip on the contact point (HICL, note-playing finger)
     other_fingers: float = 0.05  # the others' distance to it (HICL, other fingers)
     finger_clearance: float = 40.0  # fingertips off strings where they would change the pitch
-    bow_string: float = 1.0  # hair line on the played string (BICL)
-    bow_neighbours: float = 2.0  # ... and clear of the other strings
+    # Hair line on the played string (BICL) and clear of the others: strong enough to hold
+    # the bow where `elgar_phys.reach.reach_bow` puts it against the pull of the closeness
+    # terms on the right arm (at 1 / 2 the held-out pieces' bow drifted back to the sample's
+    # string: BSD 1.8 mm against 1.1, 1.2 % of frames with a finger on "another" string against
+    # 0.6 %).
+    bow_string: float = 10.0
+    bow_neighbours: float = 20.0
     bow_endpoints: float = 0.02  # frog and tip keep their distance to the string (BICL)
     penetration: float = 100.0  # every pair class of the check (cello SDF, bow, self, strings)
     floor: float = 5.0
@@ -145,6 +150,10 @@ class ObjectiveConfig:
     sdf_reach_m: float = 0.2  # must exceed the thickest capsule's radius
     sdf_mode: str = "tape"  # "tape": exact warp query each call; "linear": linearised between
     refresh_every: int = 5  # calls between active-set refreshes (and exact queries if linear)
+    # Linear mode: calls between new tangent planes for the active set (0: only at refreshes).
+    # Within a round a sample can slide off its plane's face onto another part (the hair
+    # onto the bridge): the shared recording's refined bow went 17 mm into it without.
+    requery_every: int = 5
     floor_z_m: float = 0.0
     correction_scale_mm: float = 1.0  # accelerations of the change above this cost linearly
     max_blip_frames: int = 2  # f0 excursions this short that return get no finger target,
@@ -284,10 +293,11 @@ class SDFPairs:
     """
 
     def __init__(self, sdf, radius: np.ndarray, margin: np.ndarray, samples: int,
-                 band: float, mode: str = "tape"):
+                 band: float, mode: str = "tape", requery_every: int = 0):
         if mode not in ("tape", "linear"):
             raise ValueError(f"sdf_mode must be 'tape' or 'linear', not {mode!r}")
         self.sdf, self.samples, self.band, self.mode = sdf, samples, band, mode
+        self.requery_every, self.calls = requery_every, 0
         self.radius = np.asarray(radius, dtype=np.float64)
         self.margin = np.asarray(margin, dtype=np.float64)
         self.index: tuple[torch.Tensor, ...] | None = None
@@ -323,6 +333,14 @@ class SDFPairs:
             self.closest = torch.as_tensor(np.asarray(res.closest)[sel], **like)
             self.normal = torch.as_tensor(np.asarray(res.normal)[sel], **like)
 
+    def _requery(self, p: torch.Tensor) -> None:
+        """New tangent planes for the active samples where they are now: a sample that has
+        slid off its plane's face (onto the bridge, past the fingerboard's edge) is seen."""
+        res = self.sdf.signed_distance(p.cpu().double().numpy())
+        like = dict(dtype=p.dtype, device=p.device)
+        self.closest = torch.as_tensor(np.asarray(res.closest), **like)
+        self.normal = torch.as_tensor(np.asarray(res.normal), **like)
+
     def __call__(self, a: torch.Tensor, b: torch.Tensor, refresh: bool
                  ) -> tuple[torch.Tensor, torch.Tensor]:
         """(clearance minus radius and margin (K,), frame row (K,)) of the active samples."""
@@ -334,6 +352,9 @@ class SDFPairs:
         if not len(flat):
             return p.new_zeros(0), row
         if self.mode == "linear":
+            self.calls += 1
+            if self.requery_every and self.calls % self.requery_every == 0 and not refresh:
+                self._requery(p.detach())
             d = (self.normal * (p - self.closest)).sum(-1)
         else:
             from elgar_phys.scene.kernels import sdf_torch
@@ -646,7 +667,7 @@ class PhysicsObjective:
             sdf = refine_sdfs(self.geom, cfg.sdf_reach_m)[sdf_key]
             self._sdf_pairs[key] = SDFPairs(
                 sdf, radius, np.broadcast_to(margin, np.shape(radius)), samples,
-                cfg.active_band_m, cfg.sdf_mode)
+                cfg.active_band_m, cfg.sdf_mode, cfg.requery_every)
         return self._sdf_pairs[key]
 
     def penetration_terms(self, fk: FKResult, bow: torch.Tensor, tg: FrameTargets,

@@ -1,4 +1,5 @@
-"""Warm start of the projection: the playing fingertip onto its contact point, frame by frame.
+"""Warm start of the projection: the playing fingertip onto its contact point and the bow hair
+onto its string, frame by frame.
 
 The joint solve (`elgar_phys.refine`) couples every frame through its smoothness terms, so a
 fingertip that must travel a few centimetres to its stop takes it many quasi-Newton steps. The
@@ -10,6 +11,12 @@ The wanted tip displacement is known only on stopped frames. Left at zero elsewh
 correction would switch on and off at every open string or rest, a jolt the jerk metric sees;
 so short gaps are bridged by interpolating the displacement between the stopped frames around
 them, and the ends of long ones fade it out.
+
+The bow gets the same treatment on the right arm (`reach_bow`): a sample whose hair rests on
+the wrong string sits between two costs that cancel (the played string pulls the hair over,
+the neighbour it lies on pushes it off), and the joint solve leaves it there. The reach moves
+the hair into the performer's plane for the played string (`elgar_phys.bow.bow_plane`) at the
+sample's own sounding point and contact point along the hair, so the stroke is kept.
 """
 
 from __future__ import annotations
@@ -20,12 +27,15 @@ import numpy as np
 import torch
 
 from elgar_phys import skeleton
+from elgar_phys.bow import nearest_bow_plane
 from elgar_phys.motion import MODEL_DIM
 from elgar_phys.objective import LEFT_TIPS, FrameTargets, PhysicsObjective
 
 # Joints the reach may turn: the left arm from the shoulder down, and the left fingers.
 REACH_JOINTS: tuple[str, ...] = ("left_shoulder", "left_elbow", "left_wrist") + tuple(
     f"left_{finger}{k}" for finger in ("index", "middle", "ring", "pinky") for k in (1, 2, 3))
+# Joints the bow reach may turn to carry the frog; the bow vector itself is set directly.
+BOW_REACH_JOINTS: tuple[str, ...] = ("right_shoulder", "right_elbow", "right_wrist")
 
 
 @dataclass(frozen=True)
@@ -34,13 +44,21 @@ class ReachConfig:
     damping: float = 1e-4  # added to J Jᵀ (m²): keeps near-singular arms from jumping
     max_gap_frames: int = 15  # unstopped runs at most this long are bridged (0.5 s at 30 fps)
     fade_frames: int = 6  # ... longer ones fade the displacement out over this many frames
+    bow: bool = True  # also the hair onto the played string (`reach_bow`)
+    # The sample's sounding point, kept within this range from the bridge (m), and its contact
+    # point along the hair, within this share of the hair from either end.
+    sounding_range_m: tuple[float, float] = (0.015, 0.12)
+    hair_margin: float = 0.05
+    bow_clearance_m: float = 0.003  # the hair's least clearance to the other strings
+    bow_dropout_frames: int = 4  # unbowed runs this short inside a passage keep a string
 
 
-def reach_columns(device: torch.device | str = "cpu") -> torch.Tensor:
-    """(309,) bool: the components of the model vector that belong to REACH_JOINTS."""
+def reach_columns(device: torch.device | str = "cpu",
+                  joints: tuple[str, ...] = REACH_JOINTS) -> torch.Tensor:
+    """(309,) bool: the components of the model vector that belong to `joints`."""
     names = [skeleton.JOINT_NAMES[j] for j in skeleton.MODEL_JOINTS]
     cols = torch.zeros(MODEL_DIM, dtype=torch.bool, device=device)
-    for name in REACH_JOINTS:
+    for name in joints:
         i = names.index(name)
         cols[6 * i:6 * i + 6] = True
     return cols
@@ -88,7 +106,6 @@ def reach_contacts(objective: PhysicsObjective, x: torch.Tensor, targets: FrameT
     stopped = targets.stopped.cpu().numpy()
     if t == 0 or not stopped.any() or config.iterations <= 0:
         return x
-    rows = torch.arange(t, device=x.device)
     # Over a gap, the tip of the nearest stopped frame carries the displacement.
     known = np.flatnonzero(stopped)
     frames = np.arange(t)
@@ -98,21 +115,121 @@ def reach_contacts(objective: PhysicsObjective, x: torch.Tensor, targets: FrameT
                        known[before], known[after])
     play = targets.playing.cpu().numpy()[nearest]
     tip_row = torch.as_tensor(np.asarray(LEFT_TIPS)[play], device=x.device)
-    cols = reach_columns(x.device).to(x.dtype)
+    rows = torch.arange(t, device=x.device)
+
+    def tip(fk) -> torch.Tensor:
+        return fk.fingertips[rows, tip_row]
+
+    with torch.no_grad():
+        start = tip(objective.fk(x)[0])
+    shift = bridge_gaps((targets.contact - start).cpu().double().numpy(), stopped,
+                        config.max_gap_frames, config.fade_frames)
+    return _damped_ik(objective, x, tip, start + torch.as_tensor(shift, **_like(start)),
+                      _moving(shift, x.device), reach_columns(x.device), config)
+
+
+def reach_bow(objective: PhysicsObjective, x: torch.Tensor, targets: FrameTargets,
+              config: ReachConfig | None = None) -> torch.Tensor:
+    """(T, 309) model vectors with each bowed frame's hair in the plane of its played string
+    (`bow_plane`): the frog carried there by the right arm, the bow vector set to the plane's
+    direction; the changes are bridged over the unbowed frames as in `reach_contacts`."""
+    config = config or ReachConfig()
+    x = x.detach().clone()
+    # A short unbowed run inside a passage (an f0 dropout) keeps the string of its nearer
+    # neighbour: interpolating the frog and the bow vector separately across it gives poses
+    # between two planes that can cut into the instrument. Longer runs are bridged: there the
+    # sample's bow may be lifted far off, and a goal on a string would throw the arm across
+    # (up to 0.4 m between two frames on a held-out piece, the head then in the cello).
+    string = fill_short_gaps(targets.string.cpu().numpy(), config.bow_dropout_frames)
+    if len(x) == 0 or not (string >= 0).any() or config.iterations <= 0:
+        return x
+    with torch.no_grad():
+        fk, direction = objective.fk(x)
+    frog, goal_dir = bow_goals(objective, fk.frog, direction, string, config)
+    bowed = string >= 0
+    gaps = dict(max_gap=config.max_gap_frames, fade=config.fade_frames)
+    frog_shift = bridge_gaps(frog - fk.frog.cpu().double().numpy(), bowed, **gaps)
+    dir_shift = bridge_gaps(goal_dir - direction.cpu().double().numpy(), bowed, **gaps)
+    x = _damped_ik(objective, x, lambda f: f.frog,
+                   fk.frog + torch.as_tensor(frog_shift, **_like(fk.frog)),
+                   _moving(frog_shift, x.device), reach_columns(x.device, BOW_REACH_JOINTS),
+                   config)
+    new_dir = direction + torch.as_tensor(dir_shift, **_like(direction))
+    x[:, -3:] = new_dir / new_dir.norm(dim=-1, keepdim=True)
+    return x
+
+
+def fill_short_gaps(string: np.ndarray, max_gap: int) -> np.ndarray:
+    """(T,) `string` with each run of at most `max_gap` frames of −1 between two played
+    frames given the string of the nearer one (the earlier on a tie)."""
+    out = np.asarray(string).copy()
+    played = np.flatnonzero(out >= 0)
+    for a, b in zip(played[:-1], played[1:], strict=True):
+        if 1 < b - a <= max_gap + 1:
+            mid = (a + b) // 2
+            out[a + 1:mid + 1] = out[a]
+            out[mid + 1:b] = out[b]
+    return out
+
+
+def bow_goals(objective: PhysicsObjective, frog: torch.Tensor, direction: torch.Tensor,
+              string: np.ndarray, config: ReachConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(frog (T, 3), unit bow direction (T, 3)) that put the hair of each bowed frame on its
+    string in the `bow_plane`, touching it at the frame's own sounding point and at its own
+    distance from the frog along the hair; unbowed frames keep theirs."""
+    geom = objective.geom
+    F = frog.detach().cpu().double().numpy()
+    d = direction.detach().cpu().double().numpy()
+    s = np.asarray(string)
+    length = objective.body.bow.length
+    out_frog, out_dir = F.copy(), d.copy()
+    bridge, nut = np.asarray(geom.bridge), np.asarray(geom.nut)
+    lo, hi = config.sounding_range_m
+    for i in np.flatnonzero(s >= 0):
+        k = int(s[i])
+        e = nut[k] - bridge[k]
+        u, v = _line_closest(F[i], length * d[i], bridge[k], e)
+        along = float(np.clip(u, config.hair_margin, 1.0 - config.hair_margin)) * length
+        sounding = float(np.clip(v * np.linalg.norm(e), lo, hi))
+        contact, plane_dir = nearest_bow_plane(geom, k, sounding, d[i], config.bow_clearance_m)
+        out_frog[i] = contact - along * plane_dir
+        out_dir[i] = plane_dir
+    return out_frog, out_dir
+
+
+def _line_closest(p: np.ndarray, dp: np.ndarray, q: np.ndarray, dq: np.ndarray
+                  ) -> tuple[float, float]:
+    """Parameters (u, v) of the closest points of lines p + u·dp and q + v·dq."""
+    r = p - q
+    a, b, c = dp @ dp, dp @ dq, dq @ dq
+    f, g = dp @ r, dq @ r
+    den = a * c - b * b
+    if den <= 1e-12 * a * c:  # parallel: any point of p's line
+        return 0.5, float(g / c)
+    return float((b * g - c * f) / den), float((a * g - b * f) / den)
+
+
+def _like(t: torch.Tensor) -> dict:
+    return dict(dtype=t.dtype, device=t.device)
+
+
+def _moving(shift: np.ndarray, device: torch.device) -> torch.Tensor:
+    return torch.as_tensor(np.abs(shift).sum(1) > 0, device=device)
+
+
+def _damped_ik(objective: PhysicsObjective, x: torch.Tensor, point, goal: torch.Tensor,
+               moving: torch.Tensor, cols: torch.Tensor, config: ReachConfig) -> torch.Tensor:
+    """Levenberg–Marquardt steps moving `point(fk)` (T, 3) of the `moving` frames to `goal`
+    (T, 3) through the model-vector components `cols`; the other frames keep their pose."""
+    goal = goal.detach()
+    cols = cols.to(x.dtype)
     eye = torch.eye(3, dtype=x.dtype, device=x.device)
-    goal = moving = None
     for _ in range(config.iterations):
         xr = x.detach().requires_grad_(True)
         fk, _ = objective.fk(xr)
-        tip = fk.fingertips[rows, tip_row]
-        if goal is None:  # from the unmoved tips
-            start = tip.detach()
-            shift = bridge_gaps((targets.contact - start).cpu().double().numpy(), stopped,
-                                config.max_gap_frames, config.fade_frames)
-            goal = start + torch.as_tensor(shift, dtype=start.dtype, device=start.device)
-            moving = torch.as_tensor(np.abs(shift).sum(1) > 0, device=x.device)
-        residual = (goal - tip).detach() * moving[:, None]
-        jac = torch.stack([torch.autograd.grad(tip[:, k].sum(), xr, retain_graph=k < 2)[0]
+        p = point(fk)
+        residual = (goal - p).detach() * moving[:, None]
+        jac = torch.stack([torch.autograd.grad(p[:, k].sum(), xr, retain_graph=k < 2)[0]
                            for k in range(3)], 1) * cols  # (T, 3, 309)
         lhs = jac @ jac.transpose(1, 2) + config.damping * eye
         x = x + (jac.transpose(1, 2) @ torch.linalg.solve(lhs, residual[..., None]))[..., 0]

@@ -28,7 +28,7 @@ from elgar_phys.objective import (
     ObjectiveConfig,
     PhysicsObjective,
 )
-from elgar_phys.reach import ReachConfig, reach_contacts
+from elgar_phys.reach import ReachConfig, reach_bow, reach_contacts
 from elgar_phys.rotations import matrix_to_axis_angle, rot6d_to_matrix
 from elgar_phys.targets import PlayingTargets, targets_for_motion, targets_from_f0
 
@@ -130,6 +130,8 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
             break
         if done == 0 and config.reach is not None:  # a motion that passes is left as it is
             reached = reach_contacts(objective, x_in, tg, config.reach)
+            if config.reach.bow:
+                reached = reach_bow(objective, reached, tg, config.reach)
             with torch.no_grad():
                 x.copy_(reached)
         n = min(config.check_every, config.steps - done)

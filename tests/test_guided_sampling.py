@@ -16,7 +16,12 @@ from elgar_phys.checkpoint import load_checkpoint
 from elgar_phys.cli import main
 from elgar_phys.errors import UsageError
 from elgar_phys.features import FeatureSpec, contact_columns, pitch_columns
-from elgar_phys.guidance import GuidanceConfig, SamplingGuidance, targets_window
+from elgar_phys.guidance import (
+    GuidanceConfig,
+    SamplingGuidance,
+    default_guidance_objective,
+    targets_window,
+)
 from elgar_phys.model.denoiser import Denoiser, DenoiserConfig
 from elgar_phys.model.diffusion import Diffusion
 from elgar_phys.model.longform import sample_long
@@ -145,10 +150,11 @@ def test_step_weights_follow_schedule_start_and_every():
     assert GuidanceConfig(enabled=False).step_weights(ts, 1000) == [0.0] * 10
 
 
-def _objective(motion, f0) -> float:
+def _objective(motion, f0, config=None) -> float:
     x = to_model_vector(motion).float()
     with torch.no_grad():
-        return float(PhysicsObjective()(x, targets_from_f0(f0), refresh=True)["total"])
+        return float(PhysicsObjective(config=config)(x, targets_from_f0(f0),
+                                                     refresh=True)["total"])
 
 
 def test_guidance_lowers_the_objective_and_repeats_for_a_seed(model):
@@ -159,7 +165,9 @@ def test_guidance_lowers_the_objective_and_repeats_for_a_seed(model):
                                                   refine_steps=0))
     assert guided.guidance.calls == 4 * len(CHUNKS)
     assert guided.refine_info is None and guided.before_refine is None
-    before, after = _objective(free.motion, f0), _objective(guided.motion, f0)
+    # Measured by the objective the guidance follows (its bow terms are the projection's / 10).
+    guiding = default_guidance_objective()
+    before, after = _objective(free.motion, f0, guiding), _objective(guided.motion, f0, guiding)
     assert after < 0.7 * before, (before, after)
     again = gen.generate_detailed(features=feats, checkpoint=model, refine=True,
                                   config=_config(guide=GuidanceConfig(**EVERY_STEP),

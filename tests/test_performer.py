@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from elgar_phys import metrics, skeleton
-from elgar_phys.bow import BowGeometry
+from elgar_phys.bow import BowGeometry, bow_plane
 from elgar_phys.cello import cello_meshes, default_cello
 from elgar_phys.kinematics import BodyModel
 from elgar_phys.motion import Motion
@@ -17,7 +17,6 @@ from elgar_phys.synth.performer import (
     Note,
     PerformerConfig,
     PlayingTargets,
-    bow_plane,
     passage_targets,
     perform,
     perform_batch,

@@ -8,7 +8,15 @@ import torch
 
 from elgar_phys.motion import Motion, to_model_vector
 from elgar_phys.objective import LEFT_TIPS, PhysicsObjective
-from elgar_phys.reach import ReachConfig, bridge_gaps, reach_columns, reach_contacts
+from elgar_phys.reach import (
+    BOW_REACH_JOINTS,
+    ReachConfig,
+    bridge_gaps,
+    fill_short_gaps,
+    reach_bow,
+    reach_columns,
+    reach_contacts,
+)
 from elgar_phys.targets import targets_for_motion, targets_from_f0
 
 
@@ -67,3 +75,52 @@ def test_tips_reach_a_semitone_higher(clean):
     # No frame's pose jumps more than the stopped frames' own motion asks for.
     step = (out[1:] - out[:-1]).abs().max()
     assert step < (x[1:] - x[:-1]).abs().max() + 0.2
+
+
+def _hair_to_strings(objective: PhysicsObjective, x: torch.Tensor) -> torch.Tensor:
+    """(T, 4) m: signed distance of the hair line to each string's axis (bow side > 0)."""
+    fk, _ = objective.fk(x)
+    return objective.bow_side_distance(fk.frog, fk.tip)
+
+
+@pytest.mark.parametrize("crossing", [False, True])
+def test_bow_reach_puts_the_hair_on_the_played_string(clean, crossing):
+    """On its own strings the demo's bow hardly moves; sent one string over on every bowed
+    frame, the hair lands on the new string clear of the others, through the right arm and the
+    bow vector alone."""
+    objective = PhysicsObjective.for_motion(clean, dtype=torch.float64)
+    x = to_model_vector(clean).double()
+    tg = objective.frame_targets(targets_for_motion(clean), reference=x)
+    if crossing:
+        tg.string = torch.where(tg.string < 0, tg.string,
+                                torch.where(tg.string < 3, tg.string + 1, tg.string - 1))
+    bowed = tg.string >= 0
+    assert bowed.float().mean() > 0.5
+    config = ReachConfig()
+    out = reach_bow(objective, x, tg, config)
+    rows = torch.arange(len(x))
+    side = _hair_to_strings(objective, out)
+    radius = objective.string_r[tg.string.clamp_min(0)]
+    touch = (side[rows, tg.string.clamp_min(0)] - radius).abs()[bowed]
+    assert touch.max() < 3e-4, touch.max()
+    others = side.clone()
+    others[rows, tg.string.clamp_min(0)] = np.inf
+    clearance = (others - objective.string_r).min(1).values[bowed]
+    assert clearance.min() > config.bow_clearance_m - 5e-4, clearance.min()
+    fk0, _ = objective.fk(x)
+    fk1, _ = objective.fk(out)
+    frog_moved = (fk1.frog - fk0.frog).norm(dim=-1)[bowed]
+    if not crossing:
+        assert frog_moved.median() < 2e-3, frog_moved.median()
+    else:
+        assert frog_moved.median() > 5e-3
+    changed = ((out - x).abs() > 1e-12).any(0)
+    allowed = reach_columns(joints=BOW_REACH_JOINTS)
+    allowed[-3:] = True
+    assert not changed[~allowed].any()
+
+
+def test_short_bowing_gaps_take_the_nearer_string():
+    s = np.array([2, -1, -1, -1, 1, -1, -1, -1, -1, -1, 0, -1])
+    np.testing.assert_array_equal(fill_short_gaps(s, 3), [2, 2, 2, 1, 1, -1, -1, -1, -1, -1, 0,
+                                                           -1])

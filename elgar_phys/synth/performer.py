@@ -13,14 +13,13 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
 import torch
 
 from elgar_phys import skeleton
-from elgar_phys.bow import BowGeometry, bow_segments
+from elgar_phys.bow import BowGeometry, bow_plane_at, bow_segments
 from elgar_phys.cello import CelloGeometry, default_cello
 from elgar_phys.kinematics import BodyModel, FKResult
 from elgar_phys.motion import Motion
@@ -260,38 +259,6 @@ class PerformerConfig:
 # ---- geometry of the targets -----------------------------------------------------------------
 
 
-def bow_plane(geom: CelloGeometry, string: int, sounding_point_m: float,
-              outer_clearance_m: float = 0.005) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Where the hair meets `string`: (contact point on the hair, bow direction, outward normal).
-
-    In the cross-section through the sounding point the hair line touches the string from the
-    bow side and is tilted to clear the neighbours as far as possible (equal clearance for the
-    inner strings on the arched bridge; `outer_clearance_m` for C and A, with the least tilt).
-    """
-    e = geom.string_direction[string]
-    p = geom.bridge[string] + sounding_point_m * e
-    front = geom.axis_front - (geom.axis_front @ e) * e
-    front /= np.linalg.norm(front)
-    side = np.cross(front, e)
-    x, h = [], []
-    for i in range(len(geom.bridge)):
-        d = geom.string_direction[i]
-        q = geom.bridge[i] + ((p - geom.bridge[i]) @ e) / (d @ e) * d
-        x.append((q - p) @ side)
-        h.append(-(q - p) @ front)
-    x, h = np.array(x), np.array(h)
-    h0 = geom.string_radius[string]
-    phi = np.linspace(-1.0, 1.0, 4001)
-    others = [i for i in range(len(x)) if i != string]
-    clear = (h0 + np.sin(phi)[:, None] * x[others] - np.cos(phi)[:, None] * h[others]
-             - geom.string_radius[others])
-    score = np.minimum(clear.min(1), outer_clearance_m) - 1e-6 * np.abs(phi)
-    ph = phi[int(np.argmax(score))]
-    direction = np.cos(ph) * side - np.sin(ph) * front
-    normal = -np.sin(ph) * side - np.cos(ph) * front
-    return p + h0 * normal, direction, normal
-
-
 def _fill(values: np.ndarray, valid: np.ndarray, default: float) -> np.ndarray:
     """Hold the last valid value forward, fill the start with the first one (or `default`)."""
     out = np.asarray(values, dtype=np.float64).copy()
@@ -368,16 +335,6 @@ def _left_hand_targets(t: PlayingTargets, geom: CelloGeometry, cfg: PerformerCon
                                        sc.knuckle_lift_m))
 
 
-_PLANE_STEP_M = 1e-4
-
-
-@lru_cache(maxsize=65536)
-def _bow_plane_cached(geom: CelloGeometry, string: int, step: int, outer_clearance_m: float
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`bow_plane` at `step` · _PLANE_STEP_M from the bridge, shared by every clip."""
-    return bow_plane(geom, string, step * _PLANE_STEP_M, outer_clearance_m)
-
-
 def _bow_targets(t: PlayingTargets, geom: CelloGeometry, cfg: PerformerConfig
                  ) -> dict[str, np.ndarray]:
     """Contact point, direction and neighbours of the hair per frame (`bow_plane`); a lifted
@@ -386,13 +343,9 @@ def _bow_targets(t: PlayingTargets, geom: CelloGeometry, cfg: PerformerConfig
     bowed = t.bow_string >= 0
     string = _fill(t.bow_string, bowed, float(cfg.seated.hand_string)).astype(np.int64)
     contact, direction, normal = np.zeros((T, 3)), np.zeros((T, 3)), np.zeros((T, 3))
-    # The hair's tilt changes slowly along the string: one plane per 0.1 mm of sounding point
-    # (planned performances move it every frame), the contact itself slid to the exact point.
     for i in range(T):
-        s = float(t.sounding_point_m[i])
-        key = (int(string[i]), int(round(s / _PLANE_STEP_M)))
-        c, d, n = _bow_plane_cached(geom, *key, cfg.outer_clearance_m)
-        c = c + (s - key[1] * _PLANE_STEP_M) * geom.string_direction[key[0]]
+        c, d, n = bow_plane_at(geom, int(string[i]), float(t.sounding_point_m[i]),
+                               cfg.outer_clearance_m)
         contact[i] = c if bowed[i] else c + cfg.bow_lift_m * n
         direction[i], normal[i] = d, n
     palm = -normal - cfg.palm_tail_tilt * geom.axis_up

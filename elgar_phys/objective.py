@@ -150,10 +150,14 @@ class ObjectiveConfig:
     sdf_reach_m: float = 0.2  # must exceed the thickest capsule's radius
     sdf_mode: str = "tape"  # "tape": exact warp query each call; "linear": linearised between
     refresh_every: int = 5  # calls between active-set refreshes (and exact queries if linear)
-    # Linear mode: calls between new tangent planes for the active set (0: only at refreshes).
-    # Within a round a sample can slide off its plane's face onto another part (the hair
-    # onto the bridge): the shared recording's refined bow went 17 mm into it without.
+    # Linear mode: calls between new tangent planes for the active set of the pair classes in
+    # `requery_pairs` (0: only at refreshes). Within a round the bow can slide off its plane's
+    # face onto another part: the shared recording's refined hair went 17 mm into the bridge
+    # without. Not for the hands: at the fingerboard's edges the planes flip between faces
+    # from one query to the next, and the solve lost a held-out piece's stops (implied pitch
+    # 0.90 -> 0.65 for an input perturbed by 1e-6).
     requery_every: int = 5
+    requery_pairs: tuple[str, ...] = ("bow-cello",)
     floor_z_m: float = 0.0
     correction_scale_mm: float = 1.0  # accelerations of the change above this cost linearly
     max_blip_frames: int = 2  # f0 excursions this short that return get no finger target,
@@ -667,7 +671,8 @@ class PhysicsObjective:
             sdf = refine_sdfs(self.geom, cfg.sdf_reach_m)[sdf_key]
             self._sdf_pairs[key] = SDFPairs(
                 sdf, radius, np.broadcast_to(margin, np.shape(radius)), samples,
-                cfg.active_band_m, cfg.sdf_mode, cfg.requery_every)
+                cfg.active_band_m, cfg.sdf_mode,
+                cfg.requery_every if key in cfg.requery_pairs else 0)
         return self._sdf_pairs[key]
 
     def penetration_terms(self, fk: FKResult, bow: torch.Tensor, tg: FrameTargets,

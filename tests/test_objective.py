@@ -119,3 +119,29 @@ def test_a_held_note_keeps_one_string():
     # A string that cannot stop the note on every frame of it gets no vote.
     allowed[2, G] = False
     assert (_string_per_note(chosen, keys, allowed)[:10] == C).all()
+
+
+def test_requeried_tangent_planes_see_a_second_part():
+    """A point that slides off its plane's part onto a taller neighbour (the hair onto the
+    bridge) is seen as inside once the planes are re-queried; the stale plane calls it clear."""
+    import trimesh
+
+    from elgar_phys.objective import SDFPairs
+    from elgar_phys.scene.kernels import MeshSDF
+
+    low = trimesh.creation.box(extents=(0.1, 0.1, 0.02))  # top at z = 0.01
+    tall = trimesh.creation.box(extents=(0.02, 0.1, 0.06))
+    tall.apply_translation((0.06, 0.0, 0.0))  # beside it, top at z = 0.03
+    sdf = MeshSDF.from_trimesh(low, tall, max_dist=0.2)
+    start = torch.tensor([[[0.0, 0.0, 0.015]]], dtype=torch.float64)  # 5 mm above `low`
+    moved = start + torch.tensor([0.06, 0.0, 0.0], dtype=torch.float64)  # inside `tall`
+    clear = {}
+    for every in (0, 1):
+        pairs = SDFPairs(sdf, np.zeros(1), np.zeros(1), samples=1, band=0.012, mode="linear",
+                         requery_every=every)
+        first, _ = pairs(start, start, refresh=True)
+        torch.testing.assert_close(first, torch.tensor([0.005], dtype=torch.float64))
+        clear[every], _ = pairs(moved, moved, refresh=False)
+    assert clear[0].item() > 0.004  # the stale plane of `low`
+    # 10 mm inside: nearest are its sides at x = 0.05 and 0.07.
+    torch.testing.assert_close(clear[1], torch.tensor([-0.010], dtype=torch.float64))

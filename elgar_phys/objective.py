@@ -110,8 +110,8 @@ class ObjectiveWeights:
     # Hair line on the played string (BICL) and clear of the others: strong enough to hold
     # the bow where `elgar_phys.reach.reach_bow` puts it against the pull of the closeness
     # terms on the right arm (at 1 / 2 the held-out pieces' bow drifted back to the sample's
-    # string: BSD 1.8 mm against 1.1, 1.2 % of frames with a finger on "another" string against
-    # 0.6 %).
+    # string: BSD 1.8 mm against 1.1, the worst class in 1.6 % of frames against 0.6 %, means
+    # over the pieces, projection alone).
     bow_string: float = 10.0
     bow_neighbours: float = 20.0
     bow_endpoints: float = 0.02  # frog and tip keep their distance to the string (BICL)
@@ -339,7 +339,7 @@ class SDFPairs:
 
     def _requery(self, p: torch.Tensor) -> None:
         """New tangent planes for the active samples where they are now: a sample that has
-        slid off its plane's face (onto the bridge, past the fingerboard's edge) is seen."""
+        slid off its plane's face onto another part (the hair onto the bridge) is seen."""
         res = self.sdf.signed_distance(p.cpu().double().numpy())
         like = dict(dtype=p.dtype, device=p.device)
         self.closest = torch.as_tensor(np.asarray(res.closest), **like)

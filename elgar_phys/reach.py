@@ -14,9 +14,10 @@ them, and the ends of long ones fade it out.
 
 The bow gets the same treatment on the right arm (`reach_bow`): a sample whose hair rests on
 the wrong string sits between two costs that cancel (the played string pulls the hair over,
-the neighbour it lies on pushes it off), and the joint solve leaves it there. The reach moves
-the hair into the performer's plane for the played string (`elgar_phys.bow.bow_plane`) at the
-sample's own sounding point and contact point along the hair, so the stroke is kept.
+the neighbour it lies on pushes it off), and the joint solve leaves it there. The reach puts
+the hair on the played string at the sample's own sounding point and contact point along the
+hair, so the stroke is kept, tilted as little from the sample's as clearing the neighbours
+allows (`elgar_phys.bow.nearest_bow_plane`, on the cross-section the performer plays in).
 """
 
 from __future__ import annotations
@@ -130,9 +131,9 @@ def reach_contacts(objective: PhysicsObjective, x: torch.Tensor, targets: FrameT
 
 def reach_bow(objective: PhysicsObjective, x: torch.Tensor, targets: FrameTargets,
               config: ReachConfig | None = None) -> torch.Tensor:
-    """(T, 309) model vectors with each bowed frame's hair in the plane of its played string
-    (`bow_plane`): the frog carried there by the right arm, the bow vector set to the plane's
-    direction; the changes are bridged over the unbowed frames as in `reach_contacts`."""
+    """(T, 309) model vectors with each bowed frame's hair on its played string (`bow_goals`):
+    the frog carried there by the right arm, the bow vector set to the goal's direction; the
+    changes are bridged over the unbowed frames as in `reach_contacts`."""
     config = config or ReachConfig()
     x = x.detach().clone()
     # A short unbowed run inside a passage (an f0 dropout) keeps the string of its nearer
@@ -175,7 +176,7 @@ def fill_short_gaps(string: np.ndarray, max_gap: int) -> np.ndarray:
 def bow_goals(objective: PhysicsObjective, frog: torch.Tensor, direction: torch.Tensor,
               string: np.ndarray, config: ReachConfig) -> tuple[np.ndarray, np.ndarray]:
     """(frog (T, 3), unit bow direction (T, 3)) that put the hair of each bowed frame on its
-    string in the `bow_plane`, touching it at the frame's own sounding point and at its own
+    string (`nearest_bow_plane`), touching it at the frame's own sounding point and at its own
     distance from the frog along the hair; unbowed frames keep theirs."""
     geom = objective.geom
     F = frog.detach().cpu().double().numpy()

@@ -130,6 +130,13 @@ def bow_plane(geom: CelloGeometry, string: int, sounding_point_m: float,
 _PLANE_STEP_M = 1e-4
 
 
+def _on_grid(geom: CelloGeometry, string: int, sounding_point_m: float
+             ) -> tuple[int, np.ndarray]:
+    """(the nearest step, the slide along the string from it to the exact point)."""
+    step = int(round(sounding_point_m / _PLANE_STEP_M))
+    return step, (sounding_point_m - step * _PLANE_STEP_M) * geom.string_direction[string]
+
+
 @lru_cache(maxsize=65536)
 def _bow_plane_cached(geom: CelloGeometry, string: int, step: int, outer_clearance_m: float
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -144,9 +151,9 @@ def _hair_section_cached(geom: CelloGeometry, string: int, step: int) -> HairSec
 def bow_plane_at(geom: CelloGeometry, string: int, sounding_point_m: float,
                  outer_clearance_m: float = 0.005) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`bow_plane`, with the tilt of the nearest 0.1 mm step (cached)."""
-    step = int(round(sounding_point_m / _PLANE_STEP_M))
+    step, slide = _on_grid(geom, string, sounding_point_m)
     c, d, n = _bow_plane_cached(geom, string, step, outer_clearance_m)
-    return c + (sounding_point_m - step * _PLANE_STEP_M) * geom.string_direction[string], d, n
+    return c + slide, d, n
 
 
 def nearest_bow_plane(geom: CelloGeometry, string: int, sounding_point_m: float,
@@ -156,7 +163,7 @@ def nearest_bow_plane(geom: CelloGeometry, string: int, sounding_point_m: float,
     point, tilted as little from `direction` as clearing the neighbours by `min_clearance_m`
     allows (the clearest tilt where none does). The direction keeps `direction`'s sense and
     its slant along the string, so a sample's bow that already plays the string hardly moves."""
-    step = int(round(sounding_point_m / _PLANE_STEP_M))
+    step, slide = _on_grid(geom, string, sounding_point_m)
     sec = _hair_section_cached(geom, string, step)
     e = geom.string_direction[string]
     sense = 1.0 if direction @ sec.side >= 0.0 else -1.0
@@ -166,6 +173,6 @@ def nearest_bow_plane(geom: CelloGeometry, string: int, sounding_point_m: float,
     best = (int(np.argmin(np.where(ok, np.abs(sec.tilts - tilt), np.inf))) if ok.any()
             else int(np.argmax(sec.clearance)))
     contact, plane_dir, _ = sec.plane(float(sec.tilts[best]))
-    contact = contact + (sounding_point_m - step * _PLANE_STEP_M) * e
+    contact = contact + slide
     out = sense * (plane_dir * np.linalg.norm(d - (d @ e) * e) + (d @ e) * e)
     return contact, out / np.linalg.norm(out)

@@ -29,7 +29,6 @@ import torch
 
 from elgar_phys import skeleton
 from elgar_phys.bow import nearest_bow_plane
-from elgar_phys.metrics import segment_segment_params
 from elgar_phys.motion import MODEL_DIM
 from elgar_phys.objective import LEFT_TIPS, FrameTargets, PhysicsObjective
 
@@ -182,20 +181,38 @@ def bow_goals(objective: PhysicsObjective, frog: torch.Tensor, direction: torch.
     geom = objective.geom
     F = frog.detach().cpu().double().numpy()
     d = direction.detach().cpu().double().numpy()
+    s = np.asarray(string)
     length = objective.body.bow.length
     out_frog, out_dir = F.copy(), d.copy()
-    rows = np.flatnonzero(np.asarray(string) >= 0)
-    k = np.asarray(string)[rows]
-    bridge, nut = np.asarray(geom.bridge)[k], np.asarray(geom.nut)[k]
-    u, v = segment_segment_params(F[rows], F[rows] + length * d[rows], bridge, nut)
-    along = np.clip(u, config.hair_margin, 1.0 - config.hair_margin) * length
-    sounding = np.clip(v * np.linalg.norm(nut - bridge, axis=-1), *config.sounding_range_m)
-    for i, row in enumerate(rows):
-        contact, plane_dir = nearest_bow_plane(geom, int(k[i]), float(sounding[i]), d[row],
-                                               config.bow_clearance_m)
-        out_frog[row] = contact - along[i] * plane_dir
-        out_dir[row] = plane_dir
+    bridge, nut = np.asarray(geom.bridge), np.asarray(geom.nut)
+    lo, hi = config.sounding_range_m
+    for i in np.flatnonzero(s >= 0):
+        k = int(s[i])
+        e = nut[k] - bridge[k]
+        u, v = _line_closest(F[i], length * d[i], bridge[k], e)
+        along = float(np.clip(u, config.hair_margin, 1.0 - config.hair_margin)) * length
+        sounding = float(np.clip(v * np.linalg.norm(e), lo, hi))
+        contact, plane_dir = nearest_bow_plane(geom, k, sounding, d[i], config.bow_clearance_m)
+        out_frog[i] = contact - along * plane_dir
+        out_dir[i] = plane_dir
     return out_frog, out_dir
+
+
+def _line_closest(p: np.ndarray, dp: np.ndarray, q: np.ndarray, dq: np.ndarray
+                  ) -> tuple[float, float]:
+    """Parameters (u, v) of the closest points of lines p + u·dp and q + v·dq.
+
+    The lines', not the segments' (`metrics.segment_segment_params`): a sample's hair that
+    crosses the string past the bridge keeps its crossing along the hair, where the segments'
+    clamp would slide it to the bridge's end (cello01's refined hair then went 6.6 mm into the
+    cello where it stays clear)."""
+    r = p - q
+    a, b, c = dp @ dp, dp @ dq, dq @ dq
+    f, g = dp @ r, dq @ r
+    den = a * c - b * b
+    if den <= 1e-12 * a * c:  # parallel: any point of p's line
+        return 0.5, float(g / c)
+    return float((b * g - c * f) / den), float((a * g - b * f) / den)
 
 
 def _like(t: torch.Tensor) -> dict:

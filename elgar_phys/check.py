@@ -12,7 +12,7 @@ import contextlib
 import json
 import os
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -78,7 +78,15 @@ class Thresholds:
     foot_float_mm: float = 30.0
 
     @classmethod
-    def from_json(cls, path: str | Path) -> Thresholds:
+    def refined(cls) -> Thresholds:
+        """What a refined motion is held to: the same penetration limits, and the contact, bow
+        and pitch that the refinement makes possible (FCD ≤ 5 mm, BSD ≤ 2 mm, implied pitch
+        ≥ 95 %) where a generated motion is held to the model's."""
+        return cls(fcd_mm=5.0, bsd_mm=2.0, implied_pitch_accuracy=0.95)
+
+    @classmethod
+    def from_json(cls, path: str | Path, base: Thresholds | None = None) -> Thresholds:
+        """The fields a JSON object sets, the others from `base` (default: the check's)."""
         try:
             data = json.loads(Path(path).read_text())
         except (OSError, json.JSONDecodeError) as err:
@@ -93,7 +101,7 @@ class Thresholds:
         bad = [k for k, v in data.items() if not isinstance(v, int | float)]
         if bad:
             raise ValueError(f"{path}: thresholds must be numbers: {bad}")
-        return cls(**{k: float(v) for k, v in data.items()})
+        return replace(base or cls(), **{k: float(v) for k, v in data.items()})
 
 
 @dataclass

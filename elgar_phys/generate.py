@@ -51,15 +51,17 @@ class GenerateConfig:
     # blend stay float32) or "auto": bfloat16 on a GPU and on CPUs with native bfloat16
     # (AVX512-BF16, AMX), float32 elsewhere. scripts/bench_generate.py --precision compares.
     precision: str = "auto"
-    # With refine: physics guidance of the sampler, then `refine_steps` L-BFGS steps of post-hoc
-    # projection (elgar_phys.refine; 0: none). 80 bring implied pitch to ~97 % on the shipped
-    # model's samples; on one CPU thread they add ~25 % to a 20-s generation, ~45 % to the 6.5-s
-    # demo (scripts/bench_refine.py --generate).
+    # With refine: physics guidance of the sampler, then at most `refine_steps` L-BFGS steps of
+    # post-hoc projection (elgar_phys.refine; 0: none), checked every `refine_round_steps` from
+    # `refine_min_steps` on and stopped once the refinement's thresholds hold
+    # (check.Thresholds.refined). With the finger lift in the warm start the shipped model's
+    # demo sample meets them after one round of 20 (scripts/bench_refine.py --generate).
     guide: GuidanceConfig = field(default_factory=GuidanceConfig)
     refine_steps: int = 80
-    # The projection's SDF active sets are chosen afresh every this many steps: a hand that
-    # the solve moves more than the active band would otherwise sink into the neck unseen.
-    refine_round_steps: int = 40
+    refine_min_steps: int = 20
+    # The projection's SDF active sets are chosen afresh at the start of each round (and every
+    # few calls within it, ObjectiveConfig.refresh_every).
+    refine_round_steps: int = 20
     refine_block_frames: int = 1800  # longer motions are projected in overlapping blocks
     # The projection's joint-acceleration weight (elgar_phys.objective.ObjectiveWeights). A
     # sample's notes change fast and its jitter is the sampler's: in 80 steps the objective's
@@ -79,6 +81,8 @@ class GenerateConfig:
             raise UsageError("--steps must be at least 1")
         if self.refine_steps < 0:
             raise UsageError("--refine-steps must be at least 0")
+        if self.refine_min_steps < 0 or self.refine_round_steps < 1:
+            raise UsageError("refine_min_steps must be at least 0, refine_round_steps at least 1")
         if not np.isfinite(self.guidance) or self.guidance < 0:
             raise UsageError("--guidance must be a number >= 0")
         if self.precision not in PRECISIONS:
@@ -345,9 +349,9 @@ def generate_detailed(audio: str | Path | None = None,
         from elgar_phys.objective import ObjectiveConfig, ObjectiveWeights
         from elgar_phys.refine import RefineConfig, refine_in_blocks
 
-        # Short: tangent-plane SDF costs between exact queries, one check at the end.
+        # Tangent-plane SDF costs between exact queries; a check after each round.
         refined, info = refine_in_blocks(motion, targets, RefineConfig(
-            steps=config.refine_steps, min_steps=config.refine_steps,
+            steps=config.refine_steps, min_steps=min(config.refine_min_steps, config.refine_steps),
             check_every=max(1, min(config.refine_round_steps, config.refine_steps)),
             objective=ObjectiveConfig(sdf_mode="linear", weights=ObjectiveWeights(
                 acceleration=config.refine_acceleration)), device=config.device),

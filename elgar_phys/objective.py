@@ -144,7 +144,11 @@ class ObjectiveConfig:
     other_finger_min_m: float = 0.012  # without a reference: the others this far from the point
     bow_gap_m: float = 0.0  # hair surface at most this far off the played string's surface
     bow_clearance_m: float = 0.002  # hair surface at least this far off the other strings
-    collision_margin_m: float = 0.0003
+    # Every penetration cost's clearance. The penalty's balance leaves a part a little inside
+    # its margin, and the check counts depth over 0.5 mm: at 0.3 mm the held-out pieces kept
+    # 0.3-1.4 mm in up to 2 % of frames (fingers on the fingerboard's edges).
+    collision_margin_m: float = 0.0015
+    floor_margin_m: float = 0.0003  # feet stand on the floor: the wider margin would lift them
     active_band_m: float = 0.012  # SDF samples within this of contact join the active set
     capsule_samples: int = 9
     sdf_reach_m: float = 0.2  # must exceed the thickest capsule's radius
@@ -434,6 +438,7 @@ class PhysicsObjective:
 
         self.layout = primitive_layout(self.body)
         self._sdf_pairs: dict[str, SDFPairs] = {}
+        self.sdf_mode = self.config.sdf_mode
         self._near_pairs: dict[str, NearPairs] = {}
         self._calls = 0
 
@@ -595,29 +600,45 @@ class PhysicsObjective:
         tip = tips[:, rows, play]  # (B, T, 3)
         contact = (((tip - tg.contact) * MM) ** 2).sum(-1)
         terms = {"contact": (contact * stopped).sum() / n}
-        others = torch.ones(T, len(LEFT_TIPS), dtype=torch.bool, device=tips.device)
-        others[rows, play] = False
-        others &= tg.stopped[:, None]
+        others = self.other_tips(tg)
         d = _norm(tips - tg.stop_point[:, None])  # (B, T, 5)
         if tg.ref_tip_distance is not None:
             err = ((d - tg.ref_tip_distance) * MM) ** 2
         else:
             err = hinge_sq_mm(d - cfg.other_finger_min_m)
         terms["other_fingers"] = (err * others).sum() / n
-        # Tip-to-string distances (B, T, 5, 4) and stop fractions along each string.
+        dist, need, guard = self.finger_guard(tips, tg, others)
+        terms["finger_clearance"] = (hinge_sq_mm(dist - need) * guard).sum() / n
+        return terms
+
+    @staticmethod
+    def other_tips(tg: FrameTargets) -> torch.Tensor:
+        """(T, 5) bool: the left tips that do not play, on the stopped frames."""
+        t = tg.playing.shape[0]
+        others = torch.ones(t, len(LEFT_TIPS), dtype=torch.bool, device=tg.playing.device)
+        others[torch.arange(t, device=others.device), tg.playing.clamp_min(0)] = False
+        return others & tg.stopped[:, None]
+
+    def finger_guard(self, tips: torch.Tensor, tg: FrameTargets, others: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Which left tips (B, T, 5, 3) would change the implied pitch by touching a string:
+        (distance to each string, the distance each must keep, guarded), all (B, T, 5, 4).
+        `others` (T, 5): the stopped frames' non-playing tips. Guarded are the open strings'
+        frames, every other string, and the played string nearer the bridge than the stop; on
+        another string a tip need only lie `string_lead_m` farther than the playing tip."""
+        cfg = self.config
+        rows = torch.arange(tips.shape[1], device=tips.device)
         dist = point_segment_distance(tips[..., None, :], self.nut, self.bridge)
         frac = point_segment_param(tips[..., None, :], self.bridge, self.nut)
         s = tg.string.clamp_min(0)
         own = torch.nn.functional.one_hot(s, 4).bool()[:, None, :]  # (T, 1, 4)
-        d_play = dist[:, rows, play, s].detach()  # (B, T)
+        d_play = dist[:, rows, tg.playing.clamp_min(0), s].detach()  # (B, T)
         nearer_bridge = frac < (tg.fraction[:, None, None] - 2e-3)
         need = torch.where(own | tg.open_string[:, None, None], torch.full_like(dist, cfg.hover_m),
                            torch.minimum(torch.full_like(dist, cfg.hover_m),
                                          d_play[..., None, None] + cfg.string_lead_m))
         guard = others[..., None] & (~own | nearer_bridge)
-        guard = guard | tg.open_string[:, None, None]
-        terms["finger_clearance"] = (hinge_sq_mm(dist - need) * guard).sum() / n
-        return terms
+        return dist, need, guard | tg.open_string[:, None, None]
 
     def bow_terms(self, fk: FKResult, tg: FrameTargets) -> dict[str, torch.Tensor]:
         """BICL: the hair line on the played string (touching it or closer), clear of the
@@ -671,9 +692,18 @@ class PhysicsObjective:
             sdf = refine_sdfs(self.geom, cfg.sdf_reach_m)[sdf_key]
             self._sdf_pairs[key] = SDFPairs(
                 sdf, radius, np.broadcast_to(margin, np.shape(radius)), samples,
-                cfg.active_band_m, cfg.sdf_mode,
+                cfg.active_band_m, self.sdf_mode,
                 cfg.requery_every if key in cfg.requery_pairs else 0)
         return self._sdf_pairs[key]
+
+    def set_sdf_mode(self, mode: str) -> None:
+        """Query the meshes exactly ("tape") or by tangent planes ("linear") from the next
+        refresh on (the next call must refresh: planes are taken there)."""
+        if mode not in ("tape", "linear"):
+            raise ValueError(f"sdf_mode must be 'tape' or 'linear', not {mode!r}")
+        self.sdf_mode = mode
+        for pairs in self._sdf_pairs.values():
+            pairs.mode = mode
 
     def penetration_terms(self, fk: FKResult, bow: torch.Tensor, tg: FrameTargets,
                           refresh: bool) -> dict[str, torch.Tensor]:
@@ -734,7 +764,8 @@ class PhysicsObjective:
                                          b[:, torso], r[torso], refresh)
         terms["penetration/self"] = hinge_sq_mm(clear - m).sum() / n
         feet = lay.capsules(groups=("foot",))
-        low = torch.minimum(a[:, feet, 2], b[:, feet, 2]) - r[feet] - cfg.floor_z_m - m
+        low = (torch.minimum(a[:, feet, 2], b[:, feet, 2]) - r[feet] - cfg.floor_z_m
+               - cfg.floor_margin_m)
         terms["floor"] = hinge_sq_mm(low).sum() / n
         return terms
 

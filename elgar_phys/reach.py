@@ -30,11 +30,16 @@ import torch
 from elgar_phys import skeleton
 from elgar_phys.bow import nearest_bow_plane
 from elgar_phys.motion import MODEL_DIM
-from elgar_phys.objective import LEFT_TIPS, FrameTargets, PhysicsObjective
+from elgar_phys.objective import LEFT_TIPS, FrameTargets, PhysicsObjective, point_segment_param
 
 # Joints the reach may turn: the left arm from the shoulder down, and the left fingers.
 REACH_JOINTS: tuple[str, ...] = ("left_shoulder", "left_elbow", "left_wrist") + tuple(
     f"left_{finger}{k}" for finger in ("index", "middle", "ring", "pinky") for k in (1, 2, 3))
+# The fingers `lift_fingers` may raise, in the order of the fingertip rows (SMPL-X's: index,
+# middle, pinky, ring); the thumb stays behind the neck.
+LIFT_FINGERS: tuple[str, ...] = tuple(
+    skeleton.JOINT_NAMES[skeleton.FINGERTIP_PARENTS[row]].removeprefix("left_").rstrip("3")
+    for row in LEFT_TIPS[:4])
 # Joints the bow reach may turn to carry the frog; the bow vector itself is set directly.
 BOW_REACH_JOINTS: tuple[str, ...] = ("right_shoulder", "right_elbow", "right_wrist")
 
@@ -52,6 +57,8 @@ class ReachConfig:
     hair_margin: float = 0.05
     bow_clearance_m: float = 0.003  # the hair's least clearance to the other strings
     bow_dropout_frames: int = 4  # unbowed runs this short inside a passage keep a string
+    lift: bool = True  # also lift the fingers that would change the pitch (`lift_fingers`)
+    lift_margin_m: float = 0.001  # ... this much past the distance the objective asks of them
 
 
 def reach_columns(device: torch.device | str = "cpu",
@@ -160,6 +167,58 @@ def reach_bow(objective: PhysicsObjective, x: torch.Tensor, targets: FrameTarget
     return x
 
 
+def lift_fingers(objective: PhysicsObjective, x: torch.Tensor, targets: FrameTargets,
+                 config: ReachConfig | None = None) -> torch.Tensor:
+    """(T, 309) model vectors with every non-playing finger that would change the implied
+    pitch (`PhysicsObjective.finger_guard`: on the played string nearer the bridge than the
+    stop, or on another string) raised off the fingerboard, along the string plane's normal,
+    until it keeps the distance the objective asks of it, by its own three joints.
+
+    A sample's hand often lies with a lower finger down nearer the bridge than the stop that
+    the contact reach puts the playing tip on, and the joint solve takes dozens of steps to
+    lift it (the demo's guided sample: implied pitch 64 % after the contact reach, 91 % after
+    40 steps; with the lift 99.5 % at once). The lifts are bridged over short gaps as in
+    `reach_contacts`, never on a frame where the finger plays."""
+    config = config or ReachConfig()
+    x = x.detach().clone()
+    if len(x) == 0 or not bool(targets.stopped.any()) or config.iterations <= 0:
+        return x
+    n = len(LIFT_FINGERS)
+    with torch.no_grad():
+        tips = objective.fk(x)[0].fingertips[:, list(LEFT_TIPS)]  # (T, 5, 3)
+        dist, need, guard = objective.finger_guard(tips[None], targets,
+                                                   objective.other_tips(targets))
+        dist, need, guard = dist[0, :, :n], need[0, :, :n], guard[0, :, :n]  # (T, n, 4)
+        # Off the fingerboard: away from the player, whose side of the string plane the neck
+        # is on.
+        away = -torch.as_tensor(np.array(objective.geom.axis_front), **_like(tips))
+        p = tips[:, :n, None, :]  # (T, n, 1, 3)
+        u = point_segment_param(p, objective.bridge, objective.nut)[..., None]
+        rel = p - (objective.bridge + u * (objective.nut - objective.bridge))
+        up = (rel * away).sum(-1)  # (T, n, 4): height over each string's line
+        side_sq = (rel * rel).sum(-1) - up * up
+        keep = need + config.lift_margin_m
+        rise = torch.sqrt((keep * keep - side_sq).clamp_min(0.0)) - up
+        rise = torch.where(guard & (dist < keep), rise.clamp_min(0.0), torch.zeros_like(rise))
+        rise = rise.amax(-1)  # (T, n): the string asking most
+    rise_np = rise.cpu().double().numpy()
+    playing = targets.playing.cpu().numpy()
+    shift = np.zeros((len(x), n, 3))
+    for f in range(n):
+        lifted = rise_np[:, f] > 0
+        if lifted.any():
+            bridged = bridge_gaps(rise_np[:, f:f + 1], lifted, config.max_gap_frames,
+                                  config.fade_frames)[:, 0]
+            shift[:, f] = np.where(playing == f, 0.0, bridged)[:, None] * away.cpu().numpy()
+    if not shift.any():
+        return x
+    cols = torch.stack([reach_columns(x.device, tuple(f"left_{finger}{k}" for k in (1, 2, 3)))
+                        for finger in LIFT_FINGERS])
+    shift_t = torch.as_tensor(shift, **_like(tips))
+    return _damped_ik(objective, x, lambda fk: fk.fingertips[:, list(LEFT_TIPS)[:n]],
+                      tips[:, :n] + shift_t, shift_t.abs().sum(-1) > 0, cols, config)
+
+
 def fill_short_gaps(string: np.ndarray, max_gap: int) -> np.ndarray:
     """(T,) `string` with each run of at most `max_gap` frames of −1 between two played
     frames given the string of the nearer one (the earlier on a tie)."""
@@ -225,18 +284,29 @@ def _moving(shift: np.ndarray, device: torch.device) -> torch.Tensor:
 
 def _damped_ik(objective: PhysicsObjective, x: torch.Tensor, point, goal: torch.Tensor,
                moving: torch.Tensor, cols: torch.Tensor, config: ReachConfig) -> torch.Tensor:
-    """Levenberg–Marquardt steps moving `point(fk)` (T, 3) of the `moving` frames to `goal`
-    (T, 3) through the model-vector components `cols`; the other frames keep their pose."""
+    """Levenberg–Marquardt steps moving `point(fk)` (T, 3) of the `moving` (T,) frames to
+    `goal` (T, 3) through the model-vector components `cols` (309,); the other frames keep
+    their pose. Several points at once: (T, P, 3), (T, P, 3), (T, P) and (P, 309), each point
+    turned by its own columns, which must not overlap (the three backward passes then give
+    every point's Jacobian at once)."""
+    points = point
+    if goal.dim() == 2:
+        goal, moving, cols = goal[:, None], moving[:, None], cols[None]
+
+        def points(fk):
+            return point(fk)[:, None]
     goal = goal.detach()
     cols = cols.to(x.dtype)
     eye = torch.eye(3, dtype=x.dtype, device=x.device)
     for _ in range(config.iterations):
         xr = x.detach().requires_grad_(True)
         fk, _ = objective.fk(xr)
-        p = point(fk)
-        residual = (goal - p).detach() * moving[:, None]
-        jac = torch.stack([torch.autograd.grad(p[:, k].sum(), xr, retain_graph=k < 2)[0]
-                           for k in range(3)], 1) * cols  # (T, 3, 309)
-        lhs = jac @ jac.transpose(1, 2) + config.damping * eye
-        x = x + (jac.transpose(1, 2) @ torch.linalg.solve(lhs, residual[..., None]))[..., 0]
+        p = points(fk)  # (T, P, 3)
+        residual = (goal - p).detach() * moving[..., None]
+        grads = [torch.autograd.grad(p[..., k].sum(), xr, retain_graph=k < 2)[0]
+                 for k in range(3)]
+        jac = torch.stack(grads, 1)[:, None] * cols[None, :, None]  # (T, P, 3, 309)
+        lhs = jac @ jac.transpose(-1, -2) + config.damping * eye
+        step = jac.transpose(-1, -2) @ torch.linalg.solve(lhs, residual[..., None])
+        x = x + step[..., 0].sum(1)
     return x.detach()

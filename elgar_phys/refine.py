@@ -28,7 +28,7 @@ from elgar_phys.objective import (
     ObjectiveConfig,
     PhysicsObjective,
 )
-from elgar_phys.reach import ReachConfig, reach_bow, reach_contacts
+from elgar_phys.reach import ReachConfig, lift_fingers, reach_bow, reach_contacts
 from elgar_phys.rotations import matrix_to_axis_angle, rot6d_to_matrix
 from elgar_phys.targets import PlayingTargets, targets_for_motion, targets_from_f0
 
@@ -36,7 +36,8 @@ from elgar_phys.targets import PlayingTargets, targets_for_motion, targets_from_
 @dataclass(frozen=True)
 class RefineConfig:
     """Solver settings. The check runs every `check_every` steps (without MuJoCo: the chair is
-    not moved) and the solve stops once it passes `thresholds` after `min_steps`."""
+    not moved) and the solve stops once it passes `thresholds` (the refinement's,
+    `Thresholds.refined`) after `min_steps`."""
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     steps: int = 300
@@ -44,8 +45,13 @@ class RefineConfig:
     optimizer: str = "lbfgs"  # or "adam"
     lr: float = 1e-3  # Adam's
     check_every: int = 20
+    # In linear SDF mode, the last rounds of the budget (rounds of `check_every` steps) query
+    # the meshes exactly: where tangent planes flip between faces (the fingerboard's edges, a
+    # thumb crossing the neck) the planes leave a part inside; a motion that passes earlier
+    # never pays for it (held-out clip 3: a thumb 14.2 mm in the neck, 0.0 mm with it).
+    exact_rounds: int = 1
     stop_when_passing: bool = True
-    thresholds: Thresholds = field(default_factory=Thresholds)
+    thresholds: Thresholds = field(default_factory=Thresholds.refined)
     check: CheckConfig = field(default_factory=lambda: CheckConfig(with_mujoco=False))
     reach: ReachConfig | None = field(default_factory=ReachConfig)  # warm start; None: off
     dtype: torch.dtype = torch.float32
@@ -118,22 +124,28 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
     x = x_in.clone().requires_grad_(True)
     info = RefineInfo(0, 0.0, False, None, {})
     terms: dict[str, torch.Tensor] = {}
-    rounds = range(math.ceil(config.steps / config.check_every))
+    n_rounds = math.ceil(config.steps / config.check_every)
+    rounds = range(n_rounds)
     if config.progress:
         from tqdm import tqdm
 
         rounds = tqdm(rounds, desc="refine", unit="round")
     opt = _optimizer(x, config)
     done = 0
-    for _ in rounds:
+    exact_from = n_rounds - config.exact_rounds
+    for r in rounds:
         if done >= config.min_steps and _check(x, motion, targets, config, info, done, terms):
             break
         if done == 0 and config.reach is not None:  # a motion that passes is left as it is
             reached = reach_contacts(objective, x_in, tg, config.reach)
+            if config.reach.lift:
+                reached = lift_fingers(objective, reached, tg, config.reach)
             if config.reach.bow:
                 reached = reach_bow(objective, reached, tg, config.reach)
             with torch.no_grad():
                 x.copy_(reached)
+        if r == exact_from and objective.sdf_mode == "linear":
+            objective.set_sdf_mode("tape")
         n = min(config.check_every, config.steps - done)
         terms = _solve(objective, x, tg, opt, n, config)
         done += n

@@ -177,7 +177,7 @@ def main() -> None:
           f"{'check after':>12}")
     for mode in ("tape", "linear"):
         config = RefineConfig(steps=args.steps, check_every=args.steps, min_steps=args.steps,
-                              stop_when_passing=False,
+                              stop_when_passing=False, exact_rounds=0,
                               objective=ObjectiveConfig(sdf_mode=mode))
         start = time.perf_counter()
         _, info = refine_motion(m, targets, config)

@@ -10,9 +10,11 @@ from elgar_phys.motion import Motion, to_model_vector
 from elgar_phys.objective import LEFT_TIPS, PhysicsObjective
 from elgar_phys.reach import (
     BOW_REACH_JOINTS,
+    LIFT_FINGERS,
     ReachConfig,
     bridge_gaps,
     fill_short_gaps,
+    lift_fingers,
     reach_bow,
     reach_columns,
     reach_contacts,
@@ -75,6 +77,35 @@ def test_tips_reach_a_semitone_higher(clean):
     # No frame's pose jumps more than the stopped frames' own motion asks for.
     step = (out[1:] - out[:-1]).abs().max()
     assert step < (x[1:] - x[:-1]).abs().max() + 0.2
+
+
+def test_fingers_that_would_change_the_pitch_are_lifted(clean):
+    """Every stopped note a whole tone down, the playing tips reached there: fingers the
+    pitch rule guards (`finger_guard`) are raised clear by their own joints, the playing tips
+    stay on their contact points, and nothing else moves."""
+    f0 = targets_for_motion(clean).f0_hz * 2.0 ** (-2.0 / 12.0)
+    objective = PhysicsObjective.for_motion(clean, dtype=torch.float64)
+    x = to_model_vector(clean).double()
+    tg = objective.frame_targets(targets_from_f0(f0), reference=x)
+    reached = reach_contacts(objective, x, tg)
+    rows = torch.arange(len(x))
+    play = torch.as_tensor(LEFT_TIPS)[tg.playing.clamp_min(0)]
+
+    def too_near(v: torch.Tensor) -> torch.Tensor:
+        tips = objective.fk(v)[0].fingertips[:, list(LEFT_TIPS)]
+        dist, need, guard = objective.finger_guard(tips[None], tg, objective.other_tips(tg))
+        return (guard & (dist < need - 1e-4))[0, :, :4].any(-1)  # (T, 4 fingers)
+
+    before = too_near(reached)
+    assert before.sum() > 30 and before.any(0).all(), before.sum(0)  # every finger has work
+    out = lift_fingers(objective, reached, tg, ReachConfig())
+    assert not too_near(out).any()
+    tip_moved = (objective.fk(out)[0].fingertips[rows, play]
+                 - objective.fk(reached)[0].fingertips[rows, play]).norm(dim=-1)
+    assert tip_moved[tg.stopped].max() < 1e-9
+    fingers = reach_columns(joints=tuple(f"left_{f}{k}" for f in LIFT_FINGERS for k in (1, 2, 3)))
+    changed = (out - reached).abs() > 1e-12
+    assert changed[:, fingers].any() and not changed[:, ~fingers].any()
 
 
 def _hair_to_strings(objective: PhysicsObjective, x: torch.Tensor) -> torch.Tensor:

@@ -23,7 +23,9 @@ def register(subparsers) -> None:
     p.add_argument("--steps", type=int, default=300, help="step budget (default 300)")
     p.add_argument("--pitch-model", choices=("full", "tiny"), default="full",
                    help="torchcrepe model for the audio's f0")
-    p.add_argument("--thresholds", type=Path, default=None, help="JSON of Thresholds fields")
+    p.add_argument("--thresholds", type=Path, default=None,
+                   help="JSON of Thresholds fields over the refinement's (FCD 5 mm, BSD 2 mm, "
+                   "implied pitch 95 %%, the check's penetration limits)")
     p.add_argument("--no-mujoco", action="store_true",
                    help="skip the MuJoCo replay in the reports before and after")
     p.add_argument("--progress", action="store_true", help="show a progress bar")
@@ -56,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     if args.steps < 1:
         raise UsageError("--steps must be at least 1")
     try:
-        thresholds = Thresholds.from_json(args.thresholds) if args.thresholds else Thresholds()
+        thresholds = (Thresholds.from_json(args.thresholds, base=Thresholds.refined())
+                      if args.thresholds else Thresholds.refined())
     except ValueError as err:
         raise UsageError(str(err)) from None
     motion = load_motion(args.motion, bow=args.bow)

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import torch
 
-from elgar_phys import skeleton
-from elgar_phys.check import CheckConfig, CheckReport, Thresholds, check_motion
+from elgar_phys import metrics, skeleton
+from elgar_phys.check import CheckConfig, CheckReport, Thresholds, check_motion, motion_positions
 from elgar_phys.motion import MODEL_DIM, Motion, MotionError, to_model_vector
 from elgar_phys.objective import (
     BODY_JOINTS_AWAY_FROM_HANDS,
@@ -51,6 +51,11 @@ class RefineConfig:
     # never pays for it (held-out clip 3: a thumb 14.2 mm in the neck, 0.0 mm with it).
     exact_rounds: int = 1
     stop_when_passing: bool = True
+    # Passing also asks that jerk (all joints) grow at most this much over the input's, plus
+    # 1 m/s³ so that a still motion can pass (None: jerk is not asked about). The finger lift
+    # and the contact reach jolt the hands, and the acceleration term needs steps to smooth
+    # them: the shared real sample met the thresholds at 260 steps with jerk +16 %.
+    max_jerk_growth: float | None = 0.10
     thresholds: Thresholds = field(default_factory=Thresholds.refined)
     check: CheckConfig = field(default_factory=lambda: CheckConfig(with_mujoco=False))
     reach: ReachConfig | None = field(default_factory=ReachConfig)  # warm start; None: off
@@ -65,7 +70,7 @@ class RefineInfo:
 
     steps: int
     seconds: float
-    passed: bool
+    passed: bool  # the thresholds held, and the jerk limit (RefineConfig.max_jerk_growth)
     report: CheckReport | None  # the last check of the solve
     terms: dict[str, float]  # final weighted terms
     history: list[dict[str, float]] = field(default_factory=list)  # per check: step, total, fails
@@ -123,6 +128,10 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
     tg = objective.frame_targets(targets, reference=x_in, contact_string=contact_string)
     x = x_in.clone().requires_grad_(True)
     info = RefineInfo(0, 0.0, False, None, {})
+    jerk_limit = None
+    if config.max_jerk_growth is not None:
+        jerk_in = metrics.jerk(motion_positions(motion)[0].joints, motion.fps)
+        jerk_limit = (1.0 + config.max_jerk_growth) * jerk_in + 1.0
     terms: dict[str, torch.Tensor] = {}
     n_rounds = math.ceil(config.steps / config.check_every)
     rounds = range(n_rounds)
@@ -134,7 +143,8 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
     done = 0
     exact_from = n_rounds - config.exact_rounds
     for r in rounds:
-        if done >= config.min_steps and _check(x, motion, targets, config, info, done, terms):
+        if done >= config.min_steps and _check(x, motion, targets, config, info, done, terms,
+                                               jerk_limit):
             break
         if done == 0 and config.reach is not None:  # a motion that passes is left as it is
             reached = reach_contacts(objective, x_in, tg, config.reach)
@@ -150,7 +160,7 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
         terms = _solve(objective, x, tg, opt, n, config)
         done += n
     else:
-        _check(x, motion, targets, config, info, done, terms)
+        _check(x, motion, targets, config, info, done, terms, jerk_limit)
     info.steps = done
     info.seconds = time.perf_counter() - start
     info.terms = {k: float(v.detach()) for k, v in terms.items()}
@@ -241,14 +251,17 @@ def _solve(objective: PhysicsObjective, x: torch.Tensor, tg: FrameTargets,
 
 
 def _check(x: torch.Tensor, motion: Motion, targets: PlayingTargets, config: RefineConfig,
-           info: RefineInfo, step: int, terms: dict[str, torch.Tensor]) -> bool:
+           info: RefineInfo, step: int, terms: dict[str, torch.Tensor],
+           jerk_limit: float | None) -> bool:
     """Check the current solution; True when the solve may stop."""
     report = check_motion(motion_from_vector(x, motion), targets, config=config.check,
                           thresholds=config.thresholds)
-    info.report, info.passed = report, report.passed
+    jerk = report.summary.get("jerk_m_s3")
+    smooth = jerk_limit is None or jerk is None or not np.isfinite(jerk) or jerk <= jerk_limit
+    info.report, info.passed = report, report.passed and smooth
     total = float(terms["total"].detach()) if terms else float("nan")
     info.history.append({"step": step, "total": total, "failures": len(report.failures)})
-    return report.passed and config.stop_when_passing
+    return info.passed and config.stop_when_passing
 
 
 # ---- sampling guidance -----------------------------------------------------------------------

@@ -6,8 +6,9 @@
 Each clip of the split is generated from its recording's features with every checkpoint, then
 checked against the recording's f0 (torchcrepe) with the clip's own performance as the reference
 for BF1 and BCS. Printed: mean FCD, BSD, BF1, BCS, implied-pitch accuracy, string agreement and
-the worst penetration over pair classes (max depth, share of penetrating frames) and jerk, per
-model; with --refine, each model's `generate --refine` samples (the defaults) in a second row.
+the worst penetration over pair classes (max depth, share of penetrating frames; means over the
+clips, then the worst clip's) and jerk, per model; with --refine, each model's `generate
+--refine` samples (the defaults) in a second row. --per-clip also prints every clip's figures.
 """
 
 from __future__ import annotations
@@ -54,6 +55,9 @@ def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance
         ratios = [c["frame_ratio"] for c in report.classes.values()]
         row["penetration_max_mm"] = float(max(depths, default=0.0))
         row["penetration_frames"] = float(max(ratios, default=0.0))
+        row["clip"] = name
+        row["worst_class"] = max(report.classes, key=lambda c: report.classes[c]["max_mm"],
+                                 default="")
         rows.append(row)
     return rows
 
@@ -75,13 +79,14 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--refine", action="store_true",
                         help="a second row per model: generate --refine with its defaults")
+    parser.add_argument("--per-clip", action="store_true", help="also every clip's figures")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     names = held_out(args.data, args.split)
     if not names:
         raise SystemExit(f"{args.data}: no clips in split {args.split!r}")
     header = ["model", *(c[0] for c in COLUMNS), "penetration max mm", "penetrating frames %",
-              "jerk m/s³"]
+              "worst clip: max mm", "worst clip: frames %", "jerk m/s³"]
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     start = time.perf_counter()
     for spec in args.model:
@@ -94,8 +99,17 @@ def main() -> None:
                       else f"{mean(rows, key) * scale:.1f}" for _, key, scale in COLUMNS]
             cells += [f"{mean(rows, 'penetration_max_mm'):.1f}",
                       f"{100 * mean(rows, 'penetration_frames'):.1f}",
+                      f"{max(r['penetration_max_mm'] for r in rows):.1f}",
+                      f"{100 * max(r['penetration_frames'] for r in rows):.2f}",
                       f"{mean(rows, 'jerk_m_s3'):.0f}"]
             lines.append("| " + " | ".join(cells) + " |")
+            if args.per_clip:
+                for r in rows:
+                    print(f"{cells[0]}: {r['clip']} FCD {r['fcd_mm']:.2f} BSD {r['bsd_mm']:.2f} "
+                          f"BF1 {r['bf1']:.3f} BCS {r['bcs']:.3f} pitch "
+                          f"{r['implied_pitch_accuracy']:.1%} worst {r['worst_class']} "
+                          f"{r['penetration_max_mm']:.1f} mm, {r['penetration_frames']:.2%} "
+                          f"of frames, jerk {r['jerk_m_s3']:.0f}", flush=True)
     print(f"{len(names)} {args.split} clips (pieces) of {args.data}, "
           f"DDIM {args.steps}, w = {args.guidance}, {time.perf_counter() - start:.0f} s")
     print("\n".join(lines))

@@ -64,7 +64,7 @@ class GenerateConfig:
     refine_round_steps: int = 20
     refine_block_frames: int = 1800  # longer motions are projected in overlapping blocks
     # The projection's joint-acceleration weight (elgar_phys.objective.ObjectiveWeights). A
-    # sample's notes change fast and its jitter is the sampler's: in 80 steps the objective's
+    # sample's notes change fast and its jitter is the sampler's: in a short solve the objective's
     # 0.15 (set for captured performances, whose jerk it keeps) holds the hand back from its
     # shifts; held-out pieces, projection alone: implied pitch 95.4 / 94.5 / 93.9 % at 0.02 /
     # 0.05 / 0.15, the demo's jerk 175 / 121 / ~70 against 163 unrefined.

@@ -51,10 +51,10 @@ class RefineConfig:
     # never pays for it (held-out clip 3: a thumb 14.2 mm in the neck, 0.0 mm with it).
     exact_rounds: int = 1
     stop_when_passing: bool = True
-    # Passing also asks that jerk (all joints) grow at most this much over the input's, plus
-    # 1 m/s³ so that a still motion can pass (None: jerk is not asked about). The finger lift
-    # and the contact reach jolt the hands, and the acceleration term needs steps to smooth
-    # them: the shared real sample met the thresholds at 260 steps with jerk +16 %.
+    # Passing also asks that jerk (all joints) grow at most this much over the input's, taken
+    # as at least 1 m/s³ so that a still motion can pass (None: jerk is not asked about). The
+    # finger lift and the contact reach jolt the hands, and the acceleration term needs steps
+    # to smooth them: the shared real sample met the thresholds at 260 steps with jerk +16 %.
     max_jerk_growth: float | None = 0.10
     thresholds: Thresholds = field(default_factory=Thresholds.refined)
     check: CheckConfig = field(default_factory=lambda: CheckConfig(with_mujoco=False))
@@ -131,7 +131,7 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
     jerk_limit = None
     if config.max_jerk_growth is not None:
         jerk_in = metrics.jerk(motion_positions(motion)[0].joints, motion.fps)
-        jerk_limit = (1.0 + config.max_jerk_growth) * jerk_in + 1.0
+        jerk_limit = (1.0 + config.max_jerk_growth) * max(jerk_in, 1.0)
     terms: dict[str, torch.Tensor] = {}
     n_rounds = math.ceil(config.steps / config.check_every)
     rounds = range(n_rounds)

@@ -103,6 +103,10 @@ def test_thresholds_file(tmp_path):
     good.write_text(json.dumps({"fcd_mm": 5, "penetration_max_mm": 1.0}))
     th = Thresholds.from_json(good)
     assert th.fcd_mm == 5.0 and th.penetration_max_mm == 1.0 and th.bsd_mm == 4.0
+    # Over the refinement's thresholds, the fields the file leaves alone are the refinement's.
+    refined = Thresholds.from_json(good, base=Thresholds.refined())
+    assert refined.bsd_mm == 2.0 and refined.implied_pitch_accuracy == 0.95
+    assert refined.fcd_mm == 5.0 and refined.penetration_max_mm == 1.0
     for text, needle in (('{"nope": 1}', "unknown"), ("[1, 2]", "object"),
                          ('{"fcd_mm": "x"}', "numbers"), ("{", "unreadable")):
         bad = tmp_path / "bad.json"

@@ -71,6 +71,39 @@ def test_clean_motion_stays_put(clean):
     assert dev["body_mm"] < 1.0 and dev["hands_mm"] < 5.0, dev
 
 
+def test_passing_waits_for_the_jerk_limit(clean):
+    """The clean demo meets the thresholds as it is: returned at once, unless the jerk must
+    fall by more than any refinement can make it (then the budget runs out, not passed)."""
+    targets = targets_for_motion(clean)
+    quick = dict(steps=4, check_every=2, min_steps=0)
+    _, info = refine_motion(clean, targets, RefineConfig(**quick))
+    assert info.passed and info.steps == 0
+    _, info = refine_motion(clean, targets, RefineConfig(**quick, max_jerk_growth=-0.99))
+    assert not info.passed and info.steps == 4
+
+
+def test_last_round_queries_the_meshes_exactly(clean, monkeypatch):
+    """In linear mode the budget's last round (and only it) runs on exact SDF queries."""
+    from elgar_phys.objective import ObjectiveConfig, PhysicsObjective
+
+    switched: list[str] = []
+    original = PhysicsObjective.set_sdf_mode
+
+    def record(self, mode):
+        switched.append(mode)
+        original(self, mode)
+
+    monkeypatch.setattr(PhysicsObjective, "set_sdf_mode", record)
+    targets = targets_from_f0(targets_for_motion(clean).f0_hz * 2.0 ** (1.0 / 12.0))
+    config = RefineConfig(steps=6, check_every=2, min_steps=6, stop_when_passing=False,
+                          objective=ObjectiveConfig(sdf_mode="linear"))
+    _, info = refine_motion(clean, targets, config)
+    assert info.steps == 6 and switched == ["tape"]
+    switched.clear()
+    refine_motion(clean, targets, RefineConfig(**{**config.__dict__, "exact_rounds": 0}))
+    assert switched == []
+
+
 def _plant_finger_in_fingerboard(m: Motion, frames: range, depth: float) -> Motion:
     """The left index fingertip's cap `depth` into the fingerboard (its joints turned by IK)."""
     body, _, layout, posed = pose_motion(m)

@@ -146,7 +146,7 @@ def register(subparsers) -> None:
     g.add_argument("--no-guide", action="store_true",
                    help="no guidance: the post-hoc projection only")
     g.add_argument("--refine-steps", metavar="N", type=int, default=None,
-                   help=f"post-hoc L-BFGS steps, 0 = none (default "
-                        f"{GenerateConfig.refine_steps})")
+                   help=f"budget of post-hoc L-BFGS steps, 0 = none; it stops earlier once "
+                        f"the refinement's thresholds hold (default {GenerateConfig.refine_steps})")
     p.add_argument("--no-check", action="store_true", help="skip the check summary")
     p.set_defaults(func=_run)

@@ -203,7 +203,8 @@ def demo_motion_path() -> Path:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """The built-in performance: check it, write its report and plot, render three frames; then
-    the shipped model's motion for the demo recording, checked and rendered."""
+    the shipped model's motion for the demo recording, plain and refined, checked and
+    rendered."""
     import shutil
 
     from elgar_phys.gl import RenderingUnavailable, select_offscreen_backend
@@ -244,9 +245,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _demo_generation(out: Path, render: bool) -> list[str]:
-    """The shipped model on the demo recording: generate, check against the recording, render
-    a still. Its verdict is printed, not returned: an imperfect sample is a finding, not a
-    failed demo."""
+    """The shipped model on the demo recording, plain and with `--refine`: generate, check
+    against the recording, render a still. The verdicts are printed, not returned: an
+    imperfect sample is a finding, not a failed demo."""
     from elgar_phys.check import check_motion
     from elgar_phys.generate import default_model_dir, demo_audio_path, generate
     from elgar_phys.motion import save_motion
@@ -257,19 +258,25 @@ def _demo_generation(out: Path, render: bool) -> list[str]:
         print("no shipped model: skipping generation")
         return []
     audio = demo_audio_path()
-    motion = generate(audio)
-    path = save_motion(motion, out / "generated.npz")
-    report = check_motion(motion, targets_from_audio(audio, motion.num_frames, motion.fps),
-                          name=f"{path.name} (generated from {audio.name})")
-    print(format_report(report))
-    write_json([report], out / "generated_check.json")
-    written = ["generated.npz", "generated_check.json"]
-    if render:
-        from elgar_phys.viewer import RenderConfig, render_png
+    written: list[str] = []
+    verdicts = []
+    for name, refine in (("generated", False), ("refined", True)):
+        motion = generate(audio, refine=refine)
+        path = save_motion(motion, out / f"{name}.npz")
+        how = "generate --refine" if refine else "generated"
+        report = check_motion(motion, targets_from_audio(audio, motion.num_frames, motion.fps),
+                              name=f"{path.name} ({how} from {audio.name})")
+        print(format_report(report))
+        write_json([report], out / f"{name}_check.json")
+        written += [path.name, f"{name}_check.json"]
+        verdicts.append(f"{name} {'PASS' if report.passed else 'FAIL'}")
+        if render:
+            from elgar_phys.viewer import RenderConfig, render_png
 
-        render_png(motion, out / "generated_front.png", motion.num_frames // 2,
-                   RenderConfig(camera="front"))
-        written.append("generated_front.png")
+            render_png(motion, out / f"{name}_front.png", motion.num_frames // 2,
+                       RenderConfig(camera="front"))
+            written.append(f"{name}_front.png")
+    print(f"the shipped model on {audio.name}: {', '.join(verdicts)}")
     return written
 
 

@@ -1,5 +1,5 @@
-"""Warm start of the projection: the playing fingertip onto its contact point and the bow hair
-onto its string, frame by frame.
+"""Warm start of the projection: the playing fingertip onto its contact point, the fingers that
+would change the pitch off the strings, and the bow hair onto its string, frame by frame.
 
 The joint solve (`elgar_phys.refine`) couples every frame through its smoothness terms, so a
 fingertip that must travel a few centimetres to its stop takes it many quasi-Newton steps. The
@@ -177,7 +177,7 @@ def lift_fingers(objective: PhysicsObjective, x: torch.Tensor, targets: FrameTar
     A sample's hand often lies with a lower finger down nearer the bridge than the stop that
     the contact reach puts the playing tip on, and the joint solve takes dozens of steps to
     lift it (the demo's guided sample: implied pitch 64 % after the contact reach, 91 % after
-    40 steps; with the lift 99.5 % at once). The lifts are bridged over short gaps as in
+    40 steps; with the lift 99.5 % after one step). The lifts are bridged over short gaps as in
     `reach_contacts`, never on a frame where the finger plays."""
     config = config or ReachConfig()
     x = x.detach().clone()

@@ -136,3 +136,23 @@ def test_precision_setting_resolves_and_rejects_unknown_names() -> None:
     assert auto == (torch.bfloat16 if native_bfloat16("cpu") else torch.float32)
     with pytest.raises(UsageError):
         GenerateConfig(precision="float16")
+
+
+def test_demo_generation_writes_the_plain_and_the_refined_sample(tmp_path, capsys):
+    """`elgar-phys demo`'s second half with the shipped model: both samples are written and
+    checked against the demo recording, and the refined one passes where the plain one does
+    not."""
+    import json
+
+    from elgar_phys.cli import _demo_generation
+
+    if not (gen.default_model_dir() / "config.json").is_file():
+        pytest.skip("no shipped model")
+    written = _demo_generation(tmp_path, render=False)
+    assert written == ["generated.npz", "generated_check.json", "refined.npz",
+                       "refined_check.json"]
+    verdicts = {name: json.loads((tmp_path / f"{name}_check.json").read_text())
+                for name in ("generated", "refined")}
+    passed = {k: (v[0] if isinstance(v, list) else v)["passed"] for k, v in verdicts.items()}
+    assert passed == {"generated": False, "refined": True}
+    assert "generated FAIL, refined PASS" in capsys.readouterr().out

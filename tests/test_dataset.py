@@ -146,3 +146,16 @@ def test_cli_rejects_bad_input(capsys):
     assert main(["synth", "--hours", "1"]) == 2
     assert "--out" in capsys.readouterr().err
     assert main(["synth", "--out", os.devnull, "--hours", "-1"]) == 2
+
+
+def test_pool_workers_leave_ctrl_c_to_the_build():
+    """`timeout -s INT` and a terminal's Ctrl-C signal the whole process group: the workers
+    ignore it, so the parent alone stops the build (and closes the pool)."""
+    import subprocess
+    import sys
+
+    code = ("import signal; from elgar_phys.synth.dataset import _worker_init; _worker_init(); "
+            "print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert out.stdout.strip() == "True"

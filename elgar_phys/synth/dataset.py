@@ -138,9 +138,15 @@ def prepare_clip(out: Path, i: int, cfg: BuildConfig) -> _Prepared:
 
 
 def _worker_init() -> None:
+    import signal
+
     import torch
 
     torch.set_num_threads(1)
+    # Ctrl-C (or `timeout -s INT`, which signals the whole process group) is the parent's to
+    # handle: a worker dying of it mid-task leaves the pool waiting for a result that never
+    # comes (a GPU build with 15 workers hung past the interrupt that way).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _prepare_task(args: tuple[Path, int, BuildConfig]) -> _Prepared:
@@ -196,13 +202,17 @@ def build_dataset(out: str | Path, cfg: BuildConfig = BuildConfig()) -> Path:
                   "so far)", file=sys.stderr, flush=True)
         batch.clear()
 
-    for prepared in _prepared(out, todo, cfg):
-        batch.append(prepared)
-        if sum(p.targets.num_frames for p in batch) >= cfg.batch_frames:
+    clips = _prepared(out, todo, cfg)
+    try:
+        for prepared in clips:
+            batch.append(prepared)
+            if sum(p.targets.num_frames for p in batch) >= cfg.batch_frames:
+                solve()
+        if batch:
             solve()
-    if batch:
-        solve()
-    bar.close()
+    finally:
+        clips.close()  # an interrupted build stops its workers now, not at interpreter exit
+        bar.close()
     return write_manifest(out, cfg)
 
 

@@ -257,6 +257,8 @@ def _demo_generation(out: Path, render: bool) -> list[str]:
     if not (default_model_dir() / "config.json").is_file():
         print("no shipped model: skipping generation")
         return []
+    if render:
+        from elgar_phys.viewer import RenderConfig, render_png
     audio = demo_audio_path()
     written: list[str] = []
     verdicts = []
@@ -271,8 +273,6 @@ def _demo_generation(out: Path, render: bool) -> list[str]:
         written += [path.name, f"{name}_check.json"]
         verdicts.append(f"{name} {'PASS' if report.passed else 'FAIL'}")
         if render:
-            from elgar_phys.viewer import RenderConfig, render_png
-
             render_png(motion, out / f"{name}_front.png", motion.num_frames // 2,
                        RenderConfig(camera="front"))
             written.append(f"{name}_front.png")

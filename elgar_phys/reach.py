@@ -32,14 +32,19 @@ from elgar_phys.bow import nearest_bow_plane
 from elgar_phys.motion import MODEL_DIM
 from elgar_phys.objective import LEFT_TIPS, FrameTargets, PhysicsObjective, point_segment_param
 
-# Joints the reach may turn: the left arm from the shoulder down, and the left fingers.
-REACH_JOINTS: tuple[str, ...] = ("left_shoulder", "left_elbow", "left_wrist") + tuple(
-    f"left_{finger}{k}" for finger in ("index", "middle", "ring", "pinky") for k in (1, 2, 3))
 # The fingers `lift_fingers` may raise, in the order of the fingertip rows (SMPL-X's: index,
 # middle, pinky, ring); the thumb stays behind the neck.
-LIFT_FINGERS: tuple[str, ...] = tuple(
-    skeleton.JOINT_NAMES[skeleton.FINGERTIP_PARENTS[row]].removeprefix("left_").rstrip("3")
-    for row in LEFT_TIPS[:4])
+LIFT_FINGERS: tuple[str, ...] = skeleton.FINGERS[:4]
+
+
+def finger_joints(finger: str) -> tuple[str, ...]:
+    """The left `finger`'s three joints, MCP to DIP."""
+    return tuple(f"left_{finger}{k}" for k in (1, 2, 3))
+
+
+# Joints the reach may turn: the left arm from the shoulder down, and the left fingers.
+REACH_JOINTS: tuple[str, ...] = ("left_shoulder", "left_elbow", "left_wrist") + tuple(
+    j for finger in LIFT_FINGERS for j in finger_joints(finger))
 # Joints the bow reach may turn to carry the frog; the bow vector itself is set directly.
 BOW_REACH_JOINTS: tuple[str, ...] = ("right_shoulder", "right_elbow", "right_wrist")
 
@@ -212,8 +217,7 @@ def lift_fingers(objective: PhysicsObjective, x: torch.Tensor, targets: FrameTar
             shift[:, f] = np.where(playing == f, 0.0, bridged)[:, None] * away.cpu().numpy()
     if not shift.any():
         return x
-    cols = torch.stack([reach_columns(x.device, tuple(f"left_{finger}{k}" for k in (1, 2, 3)))
-                        for finger in LIFT_FINGERS])
+    cols = torch.stack([reach_columns(x.device, finger_joints(finger)) for finger in LIFT_FINGERS])
     shift_t = torch.as_tensor(shift, **_like(tips))
     return _damped_ik(objective, x, lambda fk: fk.fingertips[:, list(LEFT_TIPS)[:n]],
                       tips[:, :n] + shift_t, shift_t.abs().sum(-1) > 0, cols, config)

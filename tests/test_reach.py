@@ -14,6 +14,7 @@ from elgar_phys.reach import (
     ReachConfig,
     bridge_gaps,
     fill_short_gaps,
+    finger_joints,
     lift_fingers,
     reach_bow,
     reach_columns,
@@ -103,7 +104,7 @@ def test_fingers_that_would_change_the_pitch_are_lifted(clean):
     tip_moved = (objective.fk(out)[0].fingertips[rows, play]
                  - objective.fk(reached)[0].fingertips[rows, play]).norm(dim=-1)
     assert tip_moved[tg.stopped].max() < 1e-9
-    fingers = reach_columns(joints=tuple(f"left_{f}{k}" for f in LIFT_FINGERS for k in (1, 2, 3)))
+    fingers = reach_columns(joints=tuple(j for f in LIFT_FINGERS for j in finger_joints(f)))
     changed = (out - reached).abs() > 1e-12
     assert changed[:, fingers].any() and not changed[:, ~fingers].any()
 

@@ -457,6 +457,11 @@ def _local_average_cents(acts: np.ndarray, path: np.ndarray, bin_cents: np.ndarr
     return np.where(total > 0, mean, bin_cents[path])
 
 
+def _band_width(fps: float) -> int:
+    """Half-width in bins of the transition's local band (see `_transition`)."""
+    return max(2, math.ceil(12 * 100.0 / fps))
+
+
 @lru_cache(maxsize=8)
 def _transition(fps: float, jump_prob: float = 0.01) -> np.ndarray:
     """Bin transition matrix: mostly local moves, plus a small chance of any jump.
@@ -465,7 +470,7 @@ def _transition(fps: float, jump_prob: float = 0.01) -> np.ndarray:
     our frame period; the uniform floor lets note changes larger than the band (octave leaps,
     string crossings) through without the path being forced to slide.
     """
-    width = max(2, math.ceil(12 * 100.0 / fps))
+    width = _band_width(fps)
     d = np.abs(np.arange(CREPE_BINS)[:, None] - np.arange(CREPE_BINS)[None, :])
     local = np.maximum(width - d, 0).astype(np.float64)
     local /= local.sum(axis=1, keepdims=True)
@@ -473,17 +478,40 @@ def _transition(fps: float, jump_prob: float = 0.01) -> np.ndarray:
 
 
 def _viterbi_bins(acts: np.ndarray, fps: float) -> np.ndarray:
-    """Most likely bin sequence given per-frame activations (log-domain Viterbi)."""
-    log_trans = np.log(_transition(float(fps)))
+    """Most likely bin sequence given per-frame activations (log-domain Viterbi).
+
+    The transition is a band of half-width `w` over a uniform floor, so the best predecessor of
+    a bin is either inside its band or, if better, the best bin overall at the floor's cost
+    (inside the band the transition is never below the floor). That makes each frame 360 x
+    (2w - 1) candidates instead of 360 x 360, with the same path.
+    """
+    trans = _transition(float(fps))
+    width = _band_width(fps)
+    span = 2 * width - 1
+    log_floor = math.log(trans[0, -1]) if CREPE_BINS > width else -math.inf
+    # band[j, m]: log transition from bin j - (width - 1) + m to bin j (-inf off the ends).
+    src = np.arange(CREPE_BINS)[:, None] + np.arange(span)[None, :] - (width - 1)
+    inside = (src >= 0) & (src < CREPE_BINS)
+    band = np.where(inside, np.log(trans[np.clip(src, 0, CREPE_BINS - 1),
+                                         np.arange(CREPE_BINS)[:, None]]), -np.inf)
     emission = acts.astype(np.float64) + 1e-6
     log_em = np.log(emission / emission.sum(axis=1, keepdims=True))
     count = len(acts)
-    back = np.empty((count, CREPE_BINS), dtype=np.int32)
+    back = np.empty((count, CREPE_BINS), dtype=np.int64)
+    padded = np.full(CREPE_BINS + span - 1, -np.inf)
+    windows = np.lib.stride_tricks.sliding_window_view(padded, span)  # a view: follows padded
+    rows = np.arange(CREPE_BINS)
     score = log_em[0] - math.log(CREPE_BINS)
     for t in range(1, count):
-        cand = score[:, None] + log_trans  # (from, to)
-        back[t] = cand.argmax(axis=0)
-        score = cand[back[t], np.arange(CREPE_BINS)] + log_em[t]
+        padded[width - 1:width - 1 + CREPE_BINS] = score
+        cand = windows + band
+        best = cand.argmax(axis=1)
+        value = cand[rows, best]
+        prev = best + rows - (width - 1)
+        top = int(score.argmax())
+        jump = score[top] + log_floor > value
+        back[t] = np.where(jump, top, prev)
+        score = np.where(jump, score[top] + log_floor, value) + log_em[t]
     path = np.empty(count, dtype=np.int64)
     path[-1] = int(score.argmax())
     for t in range(count - 1, 0, -1):

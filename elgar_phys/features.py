@@ -148,12 +148,31 @@ def frames_at(samples: np.ndarray, centres: np.ndarray, width: int) -> np.ndarra
                     ).astype(np.float32)
 
 
-def power_spectrum(samples: np.ndarray, centres: np.ndarray, n_fft: int) -> np.ndarray:
+def power_spectrum(samples: np.ndarray, centres: np.ndarray, n_fft: int,
+                   device: str = "cpu") -> np.ndarray:
     """(F, n_fft // 2 + 1) |STFT|^2 of Hann windows at the centres, normalised by the window's
     sum so a full-scale sine peaks near 0.25 whatever n_fft."""
-    w = _hann(n_fft)
-    spec = np.fft.rfft(frames_at(samples, centres, n_fft) * w, axis=-1)
-    return (np.abs(spec) ** 2 / w.sum() ** 2).astype(np.float32)
+    return _power(samples, centres, n_fft, device).cpu().numpy()
+
+
+def _power(samples: np.ndarray, centres: np.ndarray, n_fft: int, device: str):
+    """`power_spectrum` as a float32 tensor on `device` (torch's FFT: threaded on the CPU, and
+    on a GPU where generation runs, so the spectra never queue behind one host core)."""
+    import torch
+
+    w = torch.from_numpy(_hann(n_fft)).to(device)
+    frames = torch.from_numpy(frames_at(samples, centres, n_fft)).to(device)
+    spec = torch.fft.rfft(frames * w, dim=-1)
+    return (spec.real.square() + spec.imag.square()) / float(w.sum()) ** 2
+
+
+def _filtered(samples: np.ndarray, centres: np.ndarray, n_fft: int, bank: np.ndarray,
+              device: str) -> np.ndarray:
+    """(F, bands) power through a filterbank (bands, n_fft // 2 + 1)."""
+    import torch
+
+    power = _power(samples, centres, n_fft, device)
+    return (power @ torch.from_numpy(bank.T.astype(np.float32)).to(device)).cpu().numpy()
 
 
 def frame_centres(start: int, stop: int, sr: int, fps: float) -> np.ndarray:
@@ -161,17 +180,19 @@ def frame_centres(start: int, stop: int, sr: int, fps: float) -> np.ndarray:
     return np.round(np.arange(start, stop) * (sr / fps)).astype(np.int64)
 
 
-def _log_mel(samples: np.ndarray, centres: np.ndarray, spec: FeatureSpec) -> np.ndarray:
+def _log_mel(samples: np.ndarray, centres: np.ndarray, spec: FeatureSpec,
+             device: str = "cpu") -> np.ndarray:
     fb = mel_filterbank(spec.sample_rate, spec.n_fft, spec.n_mels, spec.mel_fmin, spec.mel_fmax)
-    mel = power_spectrum(samples, centres, spec.n_fft) @ fb.T.astype(np.float32)
+    mel = _filtered(samples, centres, spec.n_fft, fb, device)
     return np.log(mel + 1e-8).astype(np.float32)
 
 
-def _chroma(samples: np.ndarray, centres: np.ndarray, spec: FeatureSpec) -> np.ndarray:
+def _chroma(samples: np.ndarray, centres: np.ndarray, spec: FeatureSpec,
+            device: str = "cpu") -> np.ndarray:
     """Chroma energy normalised to the frame's strongest class; near-silent frames fade to 0."""
     fb = chroma_filterbank(spec.sample_rate, spec.chroma_n_fft, spec.chroma_fmin,
                            spec.chroma_fmax)
-    c = power_spectrum(samples, centres, spec.chroma_n_fft) @ fb.T.astype(np.float32)
+    c = _filtered(samples, centres, spec.chroma_n_fft, fb, device)
     peak = c.max(axis=1, keepdims=True)
     return (c / np.maximum(peak, 1e-7)).astype(np.float32)
 
@@ -274,11 +295,12 @@ def compute_features(samples: np.ndarray, sr: int, spec: FeatureSpec = FeatureSp
         stop = min(total, start + spec.block_frames)
         # One frame before the block so the first onset of a block has its predecessor.
         centres = frame_centres(max(start - 1, 0), stop, sr, spec.fps)
-        log_mel = _log_mel(samples, centres, spec)
+        log_mel = _log_mel(samples, centres, spec, device)
         flux = np.maximum(np.diff(log_mel, axis=0), 0.0).mean(axis=1)
         onset = flux if start > 0 else np.concatenate([[0.0], flux])
         out[start:stop, cols["mel"]] = log_mel[-(stop - start):]
-        out[start:stop, cols["chroma"]] = _chroma(samples, centres[-(stop - start):], spec)
+        out[start:stop, cols["chroma"]] = _chroma(samples, centres[-(stop - start):], spec,
+                                                  device)
         out[start:stop, cols["onset"]] = onset[:, None]
         f0, conf, voiced = _pitch_block(samples, start, stop, spec, config, margin)
         out[start:stop, cols["pitch"]] = pitch_columns(f0, conf, voiced)

@@ -12,6 +12,8 @@ CPU runs the default model (the shipped one, or a freshly initialised "compact" 
 the same size when none is shipped: speed does not depend on the weights); CUDA the "paper"
 configuration (~55 M parameters). Both use DDIM 50 steps and guidance 2 unless told otherwise,
 and the denoiser's precision that `generate` picks (`GenerateConfig.precision`, "auto").
+With --warm each process times its second pass, as a service that keeps the model loaded would
+see it; without, the first (CUDA's and CREPE's start-up inside the features' time).
 """
 
 from __future__ import annotations
@@ -87,7 +89,7 @@ def load_model(device: str, config: str, checkpoint: str | None):
 
 
 def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str | None,
-            steps: int, guidance: float, precision: str = "auto") -> dict:
+            steps: int, guidance: float, precision: str = "auto", warm: bool = False) -> dict:
     import torch
 
     from elgar_phys.features import features_from_file
@@ -101,14 +103,17 @@ def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str
 
     torch.set_num_threads(max(1, torch.get_num_threads()))
     model, source = load_model(device, config, checkpoint)
+    gen_config = GenerateConfig(steps=steps, guidance=guidance, device=device,
+                                precision=precision)
+    if warm:  # one untimed pass first: a loaded service's steady state, not a cold start
+        sample_motion_vectors(model, features_from_file(wav, model.feature_spec, device=device),
+                              gen_config)
     if device.startswith("cuda"):
         torch.cuda.synchronize()
         torch.cuda.reset_peak_memory_stats()
     t0 = time.perf_counter()
     feats = features_from_file(wav, model.feature_spec, device=device)
     t1 = time.perf_counter()
-    gen_config = GenerateConfig(steps=steps, guidance=guidance, device=device,
-                                precision=precision)
     vectors = sample_motion_vectors(model, feats, gen_config)
     if device.startswith("cuda"):
         torch.cuda.synchronize()
@@ -123,7 +128,7 @@ def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str
             "features_s": t1 - t0, "sampling_s": t2 - t1,
             "rest_s": t3 - t2, "total_s": t3 - t0,
             "motion_s_per_s": seconds / (t3 - t0), "peak_mb": peak_mb,
-            "threads": torch.get_num_threads()}
+            "threads": torch.get_num_threads(), "warm": warm}
 
 
 def main() -> None:
@@ -144,6 +149,8 @@ def main() -> None:
     parser.add_argument("--precision", nargs="+", default=["auto"],
                         help="auto | float32 | bfloat16 (several: each in turn, per length)")
     parser.add_argument("--config", default="default", help=argparse.SUPPRESS)
+    parser.add_argument("--warm", action="store_true",
+                        help="time a second pass in each process (model loaded, kernels warm)")
     args = parser.parse_args()
     if args.one is not None:  # worker: one measurement, one JSON line
         import torch
@@ -152,7 +159,7 @@ def main() -> None:
             torch.set_num_threads(args.threads)
         print(json.dumps(run_one(args.wav, args.one, args.device, args.config,
                                  args.checkpoint, args.steps, args.guidance,
-                                 args.precision[0])))
+                                 args.precision[0], args.warm)))
         return
     import torch
 
@@ -175,6 +182,8 @@ def main() -> None:
                 cmd += ["--checkpoint", args.checkpoint]
             if args.threads:
                 cmd += ["--threads", str(args.threads)]
+            if args.warm:
+                cmd.append("--warm")
             out = subprocess.run(cmd, capture_output=True, text=True)
             if out.returncode != 0:
                 print(f"{device} {seconds:g} s failed:\n{out.stderr[-2000:]}", file=sys.stderr)
@@ -184,7 +193,8 @@ def main() -> None:
             print(f"{device:<6} {seconds:>8g} {r['features_s']:>11.2f} {r['sampling_s']:>11.2f} "
                   f"{r['rest_s']:>7.2f} {r['total_s']:>8.2f} {r['motion_s_per_s']:>11.2f} "
                   f"{r['peak_mb']:>9.0f}  {r['model']}, DDIM {r['steps']}, w {r['guidance']:g}"
-                  f", {r['precision']}, {r['threads']} threads", flush=True)
+                  f", {r['precision']}, {r['threads']} threads"
+                  f"{', warm' if r['warm'] else ''}", flush=True)
     tmp.cleanup()
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))

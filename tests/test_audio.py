@@ -370,3 +370,34 @@ def test_overlap_warning_only_beyond_one_frame():
     targets.audio_duration_s = 125.04
     assert overlap_warning("a.wav", "m.npz", targets, 30.0) == (
         "warning: a.wav lasts 125.0 s, m.npz 2.0 s: audio metrics use the 2.0 s overlap")
+
+
+def _dense_viterbi(acts: np.ndarray, fps: float) -> np.ndarray:
+    """Textbook Viterbi over the full 360 x 360 transition, the banded decoder's reference."""
+    log_trans = np.log(audio._transition(fps))
+    em = acts.astype(np.float64) + 1e-6
+    log_em = np.log(em / em.sum(axis=1, keepdims=True))
+    score, back = log_em[0] - np.log(acts.shape[1]), []
+    for t in range(1, len(acts)):
+        cand = score[:, None] + log_trans
+        back.append(cand.argmax(axis=0))
+        score = cand.max(axis=0) + log_em[t]
+    path = [int(score.argmax())]
+    for b in reversed(back):
+        path.append(int(b[path[-1]]))
+    return np.array(path[::-1])
+
+
+@pytest.mark.parametrize("fps", [30.0, 100.0])
+def test_banded_viterbi_finds_the_dense_path(fps) -> None:
+    rng = np.random.default_rng(3)
+    # Peaked activations wandering with jumps (leaps far outside the band), plus silence.
+    centre = np.clip(np.cumsum(rng.normal(0, 3, 400)).astype(int) + 180, 0, 359)
+    centre[150:170] = 20
+    centre[300:] = 340
+    bins = np.arange(360)
+    acts = np.exp(-0.5 * ((bins[None] - centre[:, None]) / 4.0) ** 2)
+    acts *= rng.uniform(0.2, 1, (400, 1))
+    acts += 0.05 * rng.random(acts.shape) ** 4
+    acts[200:220] = 0.0
+    assert np.array_equal(audio._viterbi_bins(acts, fps), _dense_viterbi(acts, fps))

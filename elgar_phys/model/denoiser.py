@@ -46,11 +46,12 @@ class DenoiserConfig:
     @classmethod
     def named(cls, name: str, **overrides) -> DenoiserConfig:
         """"paper": 8 blocks of width 512 (~55 M parameters, ELGAR's size); "compact": 4 blocks
-        of width 256 for CPU sampling; "tiny": for tests."""
+        of width 192 (~3.8 M) for CPU sampling, where every frame is sampled in five windows
+        (width 256 samples 1.4-1.5x slower there); "tiny": for tests."""
         presets = {
             "paper": dict(width=512, depth=8, heads=8, ff_mult=3.5, audio_layers=2,
                           audio_ff_mult=1.0),
-            "compact": dict(width=256, depth=4, heads=4, ff_mult=2.0, audio_layers=1,
+            "compact": dict(width=192, depth=4, heads=4, ff_mult=2.0, audio_layers=1,
                             audio_ff_mult=2.0),
             "tiny": dict(width=32, depth=2, heads=2, ff_mult=2.0, audio_layers=1,
                          audio_ff_mult=2.0, dropout=0.0),

@@ -2,7 +2,8 @@
 # One GPU call: finish (or resume) the 2-h synthetic set -> (first time: a 3-run throughput
 # probe that sets the schedule's length) -> train the three ablations side by side until END
 # seconds into the call -> export their EMA weights and the logs into $OUT.
-# Env: END, SYNTH_END, TRAIN_S (training seconds planned over all calls), BENCH=1.
+# Env: END, SYNTH_END, TRAIN_S (training seconds planned over all calls), STEPS (skip the
+# probe), BENCH=1.
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL="no_icl hicl hicl_bicl"
@@ -14,7 +15,7 @@ train_one() {  # ablation out seconds steps
 }
 left=$(( ${SYNTH_END:-$((END - 60))} - $(elapsed) ))
 if [ $left -gt 20 ]; then
-  timeout -s INT $left python3 -m elgar_phys.cli synth --out $DATA --hours $HOURS --seed 0 \
+  timeout -s INT -k 20 $left python3 -m elgar_phys.cli synth --out $DATA --hours $HOURS --seed 0 \
       --device $DEVICE --jobs ${JOBS:-15} --batch-frames ${BATCH_FRAMES:-12000} \
       --clip-seconds ${CLIP_S:-30} ${ITER:+--iterations $ITER} --no-progress >> $W/synth.log 2>&1
   rc=$?; echo "synth rc=$rc at $(elapsed)s"; tail -2 $W/synth.log
@@ -23,6 +24,7 @@ if [ $left -gt 20 ]; then
   fi
 fi
 echo "clips: $(ls $DATA/clips/*.npz 2>/dev/null | wc -l)"
+[ -n "${STEPS:-}" ] && [ ! -f $W/steps ] && echo $STEPS > $W/steps
 if [ -f $DATA/manifest.json ] && [ ! -f $W/steps ]; then
   for ab in $ABL; do train_one $ab $W/probe_$ab ${PROBE_S:-40} 100000 > $W/probe_$ab.log 2>&1 & done
   wait; tail -2 $W/probe_hicl_bicl.log

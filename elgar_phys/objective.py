@@ -534,10 +534,11 @@ class PhysicsObjective:
             stopped=torch.as_tensor(stopped, device=self.device),
             open_string=torch.as_tensor(is_open, device=self.device))
         if reference is not None:
-            self._attach_reference(ft, torch.as_tensor(reference, device=self.device))
+            self.attach_reference(ft, torch.as_tensor(reference, device=self.device))
         return ft
 
-    def _attach_reference(self, ft: FrameTargets, reference: torch.Tensor) -> None:
+    def attach_reference(self, ft: FrameTargets, reference: torch.Tensor) -> None:
+        """Set (or replace) the motion that the closeness terms hold `ft`'s frames to."""
         with torch.no_grad():
             ref = reference.to(self.dtype)
             fk, _ = self.fk(ref)

@@ -34,6 +34,74 @@ from elgar_phys.targets import PlayingTargets, targets_for_motion, targets_from_
 
 
 @dataclass(frozen=True)
+class RepairConfig:
+    """Re-posing of short runs of frames that stay deep inside after a round of the solve.
+
+    A few frames of a generated motion can put an elbow through the cello or a palm through the
+    neck (held-out clip 1: 8 frames, 10 mm deep after 240 steps). The contact holds the
+    fingertip on its string, the reference holds the arm where it was, and no gradient step
+    leaves that minimum. Such a run (frames deeper than `depth_mm` in any body-instrument
+    class at two checks in a row, widened by `pad`, at most `max_run` frames before widening)
+    is replaced, in the solution and in the reference alike, by the straight blend of the model
+    vectors of the frames just outside it where that blend is shallower, and the solve goes on
+    from there.
+    """
+
+    depth_mm: float = 4.0
+    max_run: int = 15
+    pad: int = 2
+    times: int = 2  # repairs per solve at most
+    # Fingers on a neighbour string are the finger lift's job (elgar_phys.reach), and the floor
+    # the feet's: neither is a glitch of the whole arm.
+    classes: tuple[str, ...] = ("hand-cello_body", "hand-fingerboard", "bow-cello", "bow-body",
+                                "body-cello", "self")
+
+
+def deep_depth_mm(report: CheckReport, config: RepairConfig) -> np.ndarray:
+    """(T,) deepest penetration per frame over the classes a repair acts on (0: none)."""
+    depth = [np.asarray(report.series[f"depth_mm/{c}"]) for c in config.classes
+             if f"depth_mm/{c}" in report.series]
+    return np.max(depth, axis=0) if depth else np.zeros(report.num_frames)
+
+
+def deep_runs(report: CheckReport, config: RepairConfig,
+              previous: CheckReport | None = None) -> list[tuple[int, int]]:
+    """Frame runs [start, stop) to re-pose (see `RepairConfig`), from a check's depth series;
+    with `previous`, only frames that were deep there too (stuck, not on their way out)."""
+    deep = deep_depth_mm(report, config) > config.depth_mm
+    if previous is not None:
+        deep &= deep_depth_mm(previous, config) > config.depth_mm
+    runs = []
+    for a, b in metrics.frame_runs(deep):
+        if b - a <= config.max_run:
+            runs.append((max(0, a - config.pad), min(len(deep), b + config.pad)))
+    merged: list[tuple[int, int]] = []
+    for a, b in runs:  # widened runs can touch
+        if merged and a <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], b)
+        else:
+            merged.append((a, b))
+    return [(a, b) for a, b in merged if not (a == 0 and b == len(deep))]
+
+
+def blend_runs(x: torch.Tensor, runs: Sequence[tuple[int, int]]) -> torch.Tensor:
+    """(T, D) `x` with each run [a, b) replaced by the linear blend of rows a - 1 and b (the
+    one that exists, at either end of the clip)."""
+    y = x.detach().clone()
+    last = len(x) - 1
+    for a, b in runs:
+        left, right = a - 1, b
+        if left < 0:
+            y[a:b] = x[right]
+        elif right > last:
+            y[a:b] = x[left]
+        else:
+            w = (torch.arange(1, b - a + 1, dtype=x.dtype, device=x.device) / (b - a + 1))[:, None]
+            y[a:b] = (1 - w) * x[left] + w * x[right]
+    return y
+
+
+@dataclass(frozen=True)
 class RefineConfig:
     """Solver settings. The check runs every `check_every` steps (without MuJoCo: the chair is
     not moved) and the solve stops once it passes `thresholds` (the refinement's,
@@ -59,6 +127,7 @@ class RefineConfig:
     thresholds: Thresholds = field(default_factory=Thresholds.refined)
     check: CheckConfig = field(default_factory=lambda: CheckConfig(with_mujoco=False))
     reach: ReachConfig | None = field(default_factory=ReachConfig)  # warm start; None: off
+    repair: RepairConfig | None = None  # RepairConfig() to re-pose stuck runs
     dtype: torch.dtype = torch.float32
     device: str = "cpu"
     progress: bool = False
@@ -74,6 +143,7 @@ class RefineInfo:
     report: CheckReport | None  # the last check of the solve
     terms: dict[str, float]  # final weighted terms
     history: list[dict[str, float]] = field(default_factory=list)  # per check: step, total, fails
+    repaired_frames: int = 0  # frames re-posed by RepairConfig's blend
 
 
 def motion_from_vector(x: torch.Tensor, template: Motion) -> Motion:
@@ -142,10 +212,18 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
     opt = _optimizer(x, config)
     done = 0
     exact_from = n_rounds - config.exact_rounds
+    repairs = config.repair.times if config.repair is not None else 0
+    previous: CheckReport | None = None
     for r in rounds:
-        if done >= config.min_steps and _check(x, motion, targets, config, info, done, terms,
-                                               jerk_limit):
+        checked = done >= config.min_steps
+        if checked and _check(x, motion, targets, config, info, done, terms, jerk_limit):
             break
+        if checked and done > 0 and repairs > 0:
+            if previous is not None and _repair(objective, x, tg, motion, targets, config,
+                                                info, previous):
+                opt = _optimizer(x, config)  # the curvature history is of the old point
+                repairs -= 1
+            previous = info.report
         if done == 0 and config.reach is not None:  # a motion that passes is left as it is
             reached = reach_contacts(objective, x_in, tg, config.reach)
             if config.reach.lift:
@@ -207,6 +285,30 @@ def refine_in_blocks(motion: Motion, targets: PlayingTargets | None = None,
         info.history += block_info.history
     info.seconds = time.perf_counter() - start
     return motion_from_vector(torch.as_tensor(blended / weight[:, None]), motion), info
+
+
+def _repair(objective: PhysicsObjective, x: torch.Tensor, tg: FrameTargets, motion: Motion,
+            targets: PlayingTargets, config: RefineConfig, info: RefineInfo,
+            previous: CheckReport) -> bool:
+    """Blend the runs stuck deep since the previous check (`RepairConfig`), keeping only those
+    the blend leaves shallower: a straight blend between a thumb behind the neck and one
+    beside it passes through the neck. True when any run was blended."""
+    repair = config.repair
+    runs = deep_runs(info.report, repair, previous)
+    if not runs:
+        return False
+    blended = blend_runs(x, runs)
+    after = deep_depth_mm(check_motion(motion_from_vector(blended, motion), targets,
+                                       config=config.check), repair)
+    before = deep_depth_mm(info.report, repair)
+    kept = [(a, b) for a, b in runs if after[a:b].max() < before[a:b].max()]
+    if not kept:
+        return False
+    with torch.no_grad():
+        x.copy_(blend_runs(x, kept))
+        objective.attach_reference(tg, blend_runs(tg.reference, kept))
+    info.repaired_frames += sum(b - a for a, b in kept)
+    return True
 
 
 def _own_targets(motion: Motion) -> PlayingTargets:

@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # The exact recipe behind the shipped model: build the synthetic dataset, train, export.
 #
+#   scripts/train_default.sh short-data  # the shipped model's 2-h set (GPU performer, seed 0)
+#   scripts/train_default.sh short       # the shipped model and its two ablations, side by side
+#                                        # on one GPU -> runs/short_{no_icl,hicl,hicl_bicl}
 #   scripts/train_default.sh data        # synthetic dataset into $DATA (GPU performer)
 #   scripts/train_default.sh default     # the shipped "compact" model -> runs/default
 #   scripts/train_default.sh export      # runs/$RUN/final (RUN=default) -> elgar_phys/data/default_model
@@ -20,6 +23,7 @@ DATA=${DATA:-data/synth}
 HOURS=${HOURS:-10}               # dataset length; 10 h = ~36k training windows (1-s hop)
 SEED=${SEED:-0}
 CPU_DATA=${CPU_DATA:-data/synth10}  # the CPU fallback's 10-minute set
+SHORT_DATA=${SHORT_DATA:-data/synth2h}  # the shipped model's 2-hour set
 STEPS=${STEPS:-90000}            # ELGAR: 90k steps at batch 64
 BATCH=${BATCH:-64}               # global batch, split over the GPUs (must divide by NGPU)
 NGPU=${NGPU:-$( (nvidia-smi -L 2>/dev/null || true) | wc -l)}
@@ -41,7 +45,23 @@ train() {  # train RUN CONFIG ABLATION
         --log-every 50 --seed "$SEED" --num-workers "$WORKERS" --device "$DEVICE" $STOP $LIMIT
 }
 
+short_train() {  # the shipped model's recipe: compact, 4000 steps of batch 64, ~8 min on one GPU
+    "$BIN/python" -m elgar_phys.train --data "$SHORT_DATA" --out "runs/short_$1" \
+        --config compact --ablation "$1" --batch-size 64 --steps 4000 --lr 4e-4 \
+        --warmup-steps 300 --ema-decay 0.999 --checkpoint-every 500 --keep-checkpoints 2 \
+        --val-every 1000000 --log-every 25 --num-workers 4 --device "$DEVICE" --seed 0 $LIMIT
+}
+
 case "${1:-}" in
+    short-data)
+        # 240 clips of 30 s; about 14 minutes on one H200 with 16 cores.
+        "$BIN/elgar-phys" synth --out "$SHORT_DATA" --hours 2 --seed 0 --device cuda \
+            --jobs 15 --batch-frames 12000 --clip-seconds 30
+        ;;
+    short)
+        for ablation in no_icl hicl hicl_bicl; do short_train "$ablation" & done
+        wait  # then: RUN=short_hicl_bicl scripts/train_default.sh export
+        ;;
     data)
         "$BIN/elgar-phys" synth --out "$DATA" --hours "$HOURS" --seed "$SEED" --device cuda \
             --jobs "$(( $(nproc) - 1 ))"
@@ -59,7 +79,7 @@ case "${1:-}" in
         # jumps to that schedule's value at step 1610, 2.9e-4) and run to its end.
         cpu_train() {
             OMP_NUM_THREADS=1 "$BIN/python" -m elgar_phys.train --data "$CPU_DATA" \
-                --out runs/cpu --config compact --ablation hicl_bicl --batch-size 16 \
+                --out runs/cpu --config compact256 --ablation hicl_bicl --batch-size 16 \
                 --lr 5e-4 --warmup-steps 60 --ema-decay 0.995 --checkpoint-every 50 \
                 --keep-checkpoints 2 --val-every 100000 --log-every 20 --num-workers 0 \
                 --device cpu --seed 0 "$@" $LIMIT

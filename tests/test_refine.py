@@ -12,10 +12,13 @@ from planted_faults import copy_motion, plant_bow_on_the_g_string, pose_motion
 from elgar_phys import skeleton
 from elgar_phys.bow import bow_frame
 from elgar_phys.cello import default_cello
-from elgar_phys.check import CheckConfig, Thresholds, check_motion
+from elgar_phys.check import CheckConfig, CheckReport, Thresholds, check_motion
 from elgar_phys.motion import Motion, MotionError, to_model_vector
 from elgar_phys.refine import (
     RefineConfig,
+    RepairConfig,
+    blend_runs,
+    deep_runs,
     guidance_fn,
     guidance_weight,
     joint_deviation_mm,
@@ -410,3 +413,37 @@ def test_blocks_fix_a_fault_across_their_seam(clean):
     # One block: the same as refine_motion.
     one, _ = refine_in_blocks(faulty, targets, config, block_frames=100)
     np.testing.assert_array_equal(one.poses, whole.poses)
+
+
+def _report_with_depths(**depth_mm) -> CheckReport:
+    t = len(next(iter(depth_mm.values())))
+    series = {f"depth_mm/{k.replace('_', '-')}": np.asarray(v, float)
+              for k, v in depth_mm.items()}
+    return CheckReport("m", t, 30.0, {}, {}, series)
+
+
+def test_deep_short_runs_are_widened_merged_and_long_ones_left():
+    config = RepairConfig(depth_mm=4.0, max_run=3, pad=1)
+    body = np.zeros(30)
+    body[[5, 6]] = 9.0       # a short glitch
+    body[[9]] = 5.0          # another, whose widened run touches the first
+    body[15:22] = 9.0        # too long: a pose, not a glitch
+    body[28:] = 6.0          # at the clip's end
+    fingers = np.zeros(30)
+    fingers[12] = 20.0       # fingers on a neighbour string: the lift's job
+    report = _report_with_depths(body_cello=body, fingers_other_strings=fingers)
+    assert deep_runs(report, config) == [(4, 11), (27, 30)]
+    assert deep_runs(_report_with_depths(body_cello=np.full(5, 9.0)), config) == []
+    # With the previous check: only frames deep in both (stuck, not on their way out).
+    earlier = body.copy()
+    earlier[[6, 9]] = 1.0
+    assert deep_runs(report, config, _report_with_depths(body_cello=earlier)) == [(4, 7), (27, 30)]
+
+
+def test_blended_runs_join_their_neighbours():
+    x = torch.arange(10, dtype=torch.float64)[:, None].repeat(1, 3) ** 2
+    y = blend_runs(x, [(2, 5), (8, 10), (0, 1)])
+    torch.testing.assert_close(y[2:5, 0], x[1, 0] + (x[5, 0] - x[1, 0]) * torch.tensor(
+        [0.25, 0.5, 0.75], dtype=torch.float64))
+    assert torch.equal(y[8:], x[7].expand(2, 3)) and torch.equal(y[0], x[1])
+    assert torch.equal(y[[1, 5, 6, 7]], x[[1, 5, 6, 7]])

@@ -11,6 +11,7 @@ null condition that replaces the encoded audio sequence and its pooled vector.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager, nullcontext
@@ -47,12 +48,16 @@ class DenoiserConfig:
     def named(cls, name: str, **overrides) -> DenoiserConfig:
         """"paper": 8 blocks of width 512 (~55 M parameters, ELGAR's size); "compact": 4 blocks
         of width 192 (~3.8 M) for CPU sampling, where every frame is sampled in five windows
-        (width 256 samples 1.4-1.5x slower there); "tiny": for tests."""
+        (width 256, "compact256", the shipped default's shape, samples 1.4-1.5x slower there);
+        "tiny": for tests."""
         presets = {
             "paper": dict(width=512, depth=8, heads=8, ff_mult=3.5, audio_layers=2,
                           audio_ff_mult=1.0),
             "compact": dict(width=192, depth=4, heads=4, ff_mult=2.0, audio_layers=1,
                             audio_ff_mult=2.0),
+            # The shipped default's shape (trained as "compact" before width 192).
+            "compact256": dict(width=256, depth=4, heads=4, ff_mult=2.0, audio_layers=1,
+                               audio_ff_mult=2.0),
             "tiny": dict(width=32, depth=2, heads=2, ff_mult=2.0, audio_layers=1,
                          audio_ff_mult=2.0, dropout=0.0),
         }
@@ -86,7 +91,8 @@ def softmax_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dropout
     one 5-s window, a little faster than the fused kernel in bfloat16 and no slower in float32
     (scripts/bench_sampling.py --compare-attention)."""
     scores = (q @ k.transpose(-1, -2)) * q.shape[-1] ** -0.5
-    weights = torch.softmax(scores, dim=-1, dtype=torch.float32).to(v.dtype)
+    # Cast first: softmax's own dtype= path reads bfloat16 ~1.4x slower than a float32 copy.
+    weights = torch.softmax(scores.float(), dim=-1).to(v.dtype)
     if dropout:
         weights = F.dropout(weights, dropout, training=True)
     return weights @ v
@@ -247,12 +253,30 @@ class Denoiser(nn.Module):
 
     @contextmanager
     def computing_in(self, dtype: torch.dtype | None) -> Iterator[Denoiser]:
-        """Within the block, the matrix work in `dtype` (`compute_dtype`); restored after."""
+        """Within the block, the matrix work in `dtype` (`compute_dtype`); restored after.
+
+        On a GPU one autocast region spans the block, so each weight is cast once for the
+        whole sampling loop (autocast drops its cast cache whenever its outermost region ends).
+        On the CPU, bfloat16 yields a bfloat16 copy of the network instead: autocast there
+        converts every activation between float32 and bfloat16 around each layer, and that
+        copying costs about as much as the layers themselves.
+        """
+        device = next(self.parameters()).device
+        if dtype == torch.bfloat16 and device.type == "cpu":
+            clone = copy.deepcopy(self).to(dtype)
+            clone.compute_dtype = None
+            yield clone
+            return
         previous, self.compute_dtype = self.compute_dtype, dtype
         try:
-            yield self
+            with self._compute(device):
+                yield self
         finally:
             self.compute_dtype = previous
+
+    @property
+    def weight_dtype(self) -> torch.dtype:
+        return self.motion_in.weight.dtype
 
     def _compute(self, device: torch.device):
         if self.compute_dtype in (None, torch.float32):
@@ -264,7 +288,7 @@ class Denoiser(nn.Module):
         """(B, T, audio_dim) normalised features -> EncodedAudio; rows with drop_cond get the
         learned null condition instead (their audio is ignored)."""
         with self._compute(audio.device):
-            return self._encode_audio(audio, drop_cond)
+            return self._encode_audio(audio.to(self.weight_dtype), drop_cond)
 
     def _encode_audio(self, audio: torch.Tensor, drop_cond: torch.Tensor | None
                       ) -> EncodedAudio:
@@ -292,7 +316,7 @@ class Denoiser(nn.Module):
     def forward_encoded(self, x_t: torch.Tensor, t: torch.Tensor, audio: EncodedAudio
                         ) -> torch.Tensor:
         with self._compute(x_t.device):
-            return self._forward_encoded(x_t, t, audio).to(x_t.dtype)
+            return self._forward_encoded(x_t.to(self.weight_dtype), t, audio).to(x_t.dtype)
 
     def _forward_encoded(self, x_t: torch.Tensor, t: torch.Tensor, audio: EncodedAudio
                          ) -> torch.Tensor:

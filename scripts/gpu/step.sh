@@ -2,11 +2,11 @@
 # One GPU call: finish (or resume) the 2-h synthetic set -> (first time: a 3-run throughput
 # probe that sets the schedule's length) -> train the three ablations side by side until END
 # seconds into the call -> export their EMA weights and the logs into $OUT.
-# Env: END, SYNTH_END, TRAIN_S (training seconds planned over all calls), STEPS (skip the
+# Env: END, SYNTH_END, TRAIN_S (training seconds planned over all calls), ABL, BATCH, STEPS (skip the
 # probe), BENCH=1.
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
-ABL="no_icl hicl hicl_bicl"
+ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
 train_one() {  # ablation out seconds steps
   python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $1 \
     --batch-size $B --steps $4 --lr 4e-4 --warmup-steps 300 --ema-decay 0.999 \

@@ -127,3 +127,20 @@ def test_bfloat16_compute_keeps_the_output_dtype_and_stays_close() -> None:
         again = model(x, t, a)
     assert half.dtype == torch.float32 and torch.equal(again, full)
     assert 0 < (half - full).abs().max() < 0.05 * full.abs().max()
+
+
+def test_cpu_bfloat16_samples_through_a_copy_and_leaves_the_model_alone() -> None:
+    cfg = DenoiserConfig.named("tiny", audio_dim=7)
+    model = _randomised(cfg).eval()
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    x, a, t = torch.randn(2, 20, cfg.motion_dim), torch.randn(2, 20, 7), torch.tensor([10, 900])
+    with torch.no_grad():
+        full = model(x, t, a)
+        with model.computing_in(torch.bfloat16) as half_model:
+            assert half_model is not model and half_model.weight_dtype == torch.bfloat16
+            enc = half_model.cache_keys(half_model.encode_audio(a))
+            half = half_model.forward_encoded(x, t, enc)
+    assert half.dtype == torch.float32
+    assert 0 < (half - full).abs().max() < 0.05 * full.abs().max()
+    assert model.weight_dtype == torch.float32 and model.compute_dtype is None
+    assert all(torch.equal(v, model.state_dict()[k]) for k, v in before.items())

@@ -447,3 +447,22 @@ def test_blended_runs_join_their_neighbours():
         [0.25, 0.5, 0.75], dtype=torch.float64))
     assert torch.equal(y[8:], x[7].expand(2, 3)) and torch.equal(y[0], x[1])
     assert torch.equal(y[[1, 5, 6, 7]], x[[1, 5, 6, 7]])
+
+
+def test_a_stuck_deep_run_is_blended_from_its_neighbours(clean):
+    # Adam at lr 0 leaves the bow planted 10 mm in the cello, so the run is still deep at the
+    # second check and the repair alone can move it.
+    faulty = _plant_bow_through_the_cello(clean, BOW_THROUGH, 0.010)
+    targets = targets_for_motion(faulty)
+    config = RefineConfig(optimizer="adam", lr=0.0, steps=3, min_steps=0, check_every=1,
+                          reach=None, repair=RepairConfig(), max_jerk_growth=None)
+    before = check_motion(faulty, targets, config=NO_MUJOCO)
+    [(a, b)] = deep_runs(before, config.repair)
+    assert BOW_THROUGH.start - 2 <= a and b <= BOW_THROUGH.stop + 2
+    out, info = refine_motion(faulty, targets, config)
+    assert info.repaired_frames == b - a
+    depth = check_motion(out, targets, config=NO_MUJOCO).series["depth_mm/bow-cello"]
+    assert before.series["depth_mm/bow-cello"][a:b].max() > 9.0 and depth[a:b].max() < 1.0
+    x_in, x_out = to_model_vector(faulty), to_model_vector(out)
+    outside = [f for f in range(faulty.num_frames) if not a <= f < b]
+    assert torch.allclose(x_in[outside], x_out[outside], atol=1e-6)

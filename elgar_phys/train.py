@@ -680,6 +680,7 @@ def _loop(s: Setup, config: TrainConfig, dist_info: Distributed, model: nn.Modul
     cond_drop = float(s.diffusion.config.cond_drop)
     window_terms: list[dict[str, torch.Tensor]] = []
     train_time, window_start = 0.0, step
+    window_clock = time.perf_counter()  # wall time of the window: loading, logging included
     while step < stop:
         epoch, first = divmod(step, per_epoch)
         sampler.set_position(epoch, first)
@@ -709,13 +710,19 @@ def _loop(s: Setup, config: TrainConfig, dist_info: Distributed, model: nn.Modul
                           "resumes", file=sys.stderr)
                 stop = step
             if step % config.log_every == 0 or step == stop:
+                wall = time.perf_counter() - window_clock
                 record = _log_record(window_terms, dist_info, step, lr_at(step - 1, config),
                                      (step - window_start) * config.batch_size / train_time)
+                # Wall time outside the steps: the loader's, and any checkpoint or validation
+                # since the last record. Where it is large, loader workers (or fewer runs per
+                # machine) buy speed and a faster GPU does not.
+                record["wait_fraction"] = max(0.0, 1.0 - train_time / max(wall, 1e-9))
                 log.write(record)
                 if bar is not None:
                     bar.set_postfix(loss=f"{record['total']:.4f}",
                                     sps=f"{record['samples_per_s']:.0f}")
                 window_terms, train_time, window_start = [], 0.0, step
+                window_clock = time.perf_counter()
             if bar is not None:
                 bar.update(1)
             if step % config.val_every == 0 or step == config.steps:

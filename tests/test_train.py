@@ -123,6 +123,7 @@ def test_run_folder_log_validation_and_shipped_export(data, tmp_path):
     train_log, val_log = _log(out), _log(out, "val")
     assert [x["step"] for x in train_log] == list(range(1, 9))
     assert all(x["samples_per_s"] > 0 and math.isfinite(x["total"]) for x in train_log)
+    assert all(0.0 <= x["wait_fraction"] < 1.0 for x in train_log)
     assert {"simple", "hand", "bow", "lr", "grad_norm"} <= set(train_log[0])
     assert [x["step"] for x in val_log] == [4, 8]
     assert all(math.isfinite(x["val_total"]) and x["val_fcd_mm"] > 0 and x["val_bsd_mm"] > 0

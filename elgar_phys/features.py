@@ -148,16 +148,10 @@ def frames_at(samples: np.ndarray, centres: np.ndarray, width: int) -> np.ndarra
                     ).astype(np.float32)
 
 
-def power_spectrum(samples: np.ndarray, centres: np.ndarray, n_fft: int,
-                   device: str = "cpu") -> np.ndarray:
-    """(F, n_fft // 2 + 1) |STFT|^2 of Hann windows at the centres, normalised by the window's
-    sum so a full-scale sine peaks near 0.25 whatever n_fft."""
-    return _power(samples, centres, n_fft, device).cpu().numpy()
-
-
-def _power(samples: np.ndarray, centres: np.ndarray, n_fft: int, device: str):
-    """`power_spectrum` as a float32 tensor on `device` (torch's FFT: threaded on the CPU, and
-    on a GPU where generation runs, so the spectra never queue behind one host core)."""
+def power_spectrum(samples: np.ndarray, centres: np.ndarray, n_fft: int, device: str = "cpu"):
+    """(F, n_fft // 2 + 1) float32 tensor on `device`: |STFT|^2 of Hann windows at the
+    centres, normalised by the window's sum so a full-scale sine peaks near 0.25 whatever n_fft.
+    torch's FFT: threaded on the CPU, and on the GPU where generation runs there."""
     import torch
 
     w = torch.from_numpy(_hann(n_fft)).to(device)
@@ -171,7 +165,7 @@ def _filtered(samples: np.ndarray, centres: np.ndarray, n_fft: int, bank: np.nda
     """(F, bands) power through a filterbank (bands, n_fft // 2 + 1)."""
     import torch
 
-    power = _power(samples, centres, n_fft, device)
+    power = power_spectrum(samples, centres, n_fft, device)
     return (power @ torch.from_numpy(bank.T.astype(np.float32)).to(device)).cpu().numpy()
 
 

@@ -33,6 +33,12 @@ from elgar_phys.rotations import matrix_to_axis_angle, rot6d_to_matrix
 from elgar_phys.targets import PlayingTargets, targets_for_motion, targets_from_f0
 
 
+def _pair_classes_but(*excluded: str) -> tuple[str, ...]:
+    from elgar_phys.scene.queries import PAIR_CLASSES  # imports the meshes: not at start-up
+
+    return tuple(c for c in PAIR_CLASSES if c not in excluded)
+
+
 @dataclass(frozen=True)
 class RepairConfig:
     """Re-posing of short runs of frames that stay deep inside after a round of the solve.
@@ -51,10 +57,10 @@ class RepairConfig:
     max_run: int = 15
     pad: int = 2
     times: int = 2  # repairs per solve at most
-    # Fingers on a neighbour string are the finger lift's job (elgar_phys.reach), and the floor
-    # the feet's: neither is a glitch of the whole arm.
-    classes: tuple[str, ...] = ("hand-cello_body", "hand-fingerboard", "bow-cello", "bow-body",
-                                "body-cello", "self")
+    # Every pair class but these: fingers on a neighbour string are the finger lift's job
+    # (elgar_phys.reach), the floor and the chair the legs': none is a glitch of the whole arm.
+    classes: tuple[str, ...] = field(default_factory=lambda: _pair_classes_but(
+        "fingers-other_strings", "feet-floor", "body-chair"))
 
 
 def deep_depth_mm(report: CheckReport, config: RepairConfig) -> np.ndarray:
@@ -305,7 +311,7 @@ def _repair(objective: PhysicsObjective, x: torch.Tensor, tg: FrameTargets, moti
     if not kept:
         return False
     with torch.no_grad():
-        x.copy_(blend_runs(x, kept))
+        x.copy_(blended if kept == runs else blend_runs(x, kept))
         objective.attach_reference(tg, blend_runs(tg.reference, kept))
     info.repaired_frames += sum(b - a for a, b in kept)
     return True

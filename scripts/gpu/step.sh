@@ -3,7 +3,7 @@
 # probe that sets the schedule's length) -> train the three ablations side by side until END
 # seconds into the call -> export their EMA weights and the logs into $OUT.
 # Env: END, SYNTH_END, TRAIN_S (training seconds planned over all calls), ABL, BATCH, STEPS (skip the
-# probe), BENCH=1.
+# probe), BENCH=1 (BENCH_ARGS, e.g. --warm), BATCH_FRAMES, PROBE_S.
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
@@ -32,7 +32,10 @@ if [ -f $DATA/manifest.json ] && [ ! -f $W/steps ]; then
 import json, os
 rows = [json.loads(x) for x in open(os.environ["W"] + "/probe_hicl_bicl/log.jsonl") if x.strip()]
 rows = [x for x in rows if x.get("split") == "train"]
-steps_per_s = rows[-1]["samples_per_s"] / int(os.environ.get("BATCH", "64")) if rows else 3.0
+# wall-clock steps: samples_per_s counts step time only, wait_fraction the rest (loader, saves)
+last = rows[-1] if rows else {}
+steps_per_s = (last["samples_per_s"] * (1 - last.get("wait_fraction", 0.0))
+               / int(os.environ.get("BATCH", "64"))) if rows else 3.0
 print(max(1000, int(steps_per_s * float(os.environ.get("TRAIN_S", "800")))))
 PY
   echo "probe: $(tail -1 $W/probe_hicl_bicl/log.jsonl | cut -c1-200); STEPS=$(cat $W/steps) at $(elapsed)s"
@@ -53,7 +56,7 @@ for ab in $ABL; do
 done
 if [ "${BENCH:-0}" = 1 ]; then
   python3 scripts/bench_generate.py --devices ${BENCH_DEV:-cuda} --lengths ${BENCH_LEN:-10 60 180} \
-      --json $W/bench.json 2>&1 | tail -12
+      ${BENCH_ARGS:-} --json $W/bench.json 2>&1 | tail -12
 fi
 tar czf $OUT/logs.tgz -C $W $(cd $W; ls -d *.log runs/*/log.jsonl steps bench.json 2>/dev/null)
 echo "end at $(elapsed)s"

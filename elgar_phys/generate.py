@@ -51,6 +51,10 @@ class GenerateConfig:
     # blend stay float32) or "auto": bfloat16 on a GPU and on CPUs with native bfloat16
     # (AVX512-BF16, AMX), float32 elsewhere. scripts/bench_generate.py --precision compares.
     precision: str = "auto"
+    # On a GPU, each chunk's denoiser pass is captured as one CUDA graph and replayed at every
+    # DDIM step: a short clip's steps are bound by kernel launches (scripts/bench_generate.py
+    # --cuda-graphs on off compares).
+    cuda_graphs: bool = True
     # With refine: physics guidance of the sampler, then at most `refine_steps` L-BFGS steps of
     # post-hoc projection (elgar_phys.refine; 0: none), checked every `refine_round_steps` from
     # `refine_min_steps` on and stopped once the refinement's thresholds hold
@@ -201,7 +205,8 @@ def sample_motion_vectors(model: LoadedModel, features: np.ndarray, config: Gene
                         overlap=min(config.overlap, window - 1), steps=config.steps,
                         guidance=config.guidance, generator=g,
                         chunk_windows=chunk_windows, batch_windows=batch_windows,
-                        progress=progress, chunk_guidance=chunk_guidance)
+                        progress=progress, chunk_guidance=chunk_guidance,
+                        cuda_graphs=config.cuda_graphs)
     return model.motion_normalizer.denormalize(x.float()).cpu()
 
 

@@ -89,7 +89,8 @@ def load_model(device: str, config: str, checkpoint: str | None):
 
 
 def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str | None,
-            steps: int, guidance: float, precision: str = "auto", warm: bool = False) -> dict:
+            steps: int, guidance: float, precision: str = "auto", warm: bool = False,
+            cuda_graphs: bool = True) -> dict:
     import torch
 
     from elgar_phys.features import features_from_file
@@ -104,7 +105,7 @@ def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str
     torch.set_num_threads(max(1, torch.get_num_threads()))
     model, source = load_model(device, config, checkpoint)
     gen_config = GenerateConfig(steps=steps, guidance=guidance, device=device,
-                                precision=precision)
+                                precision=precision, cuda_graphs=cuda_graphs)
     if warm:  # one untimed pass first: a loaded service's steady state, not a cold start
         sample_motion_vectors(model, features_from_file(wav, model.feature_spec, device=device),
                               gen_config)
@@ -128,7 +129,8 @@ def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str
             "features_s": t1 - t0, "sampling_s": t2 - t1,
             "rest_s": t3 - t2, "total_s": t3 - t0,
             "motion_s_per_s": seconds / (t3 - t0), "peak_mb": peak_mb,
-            "threads": torch.get_num_threads(), "warm": warm}
+            "threads": torch.get_num_threads(), "warm": warm,
+            "cuda_graphs": cuda_graphs and device.startswith("cuda")}
 
 
 def main() -> None:
@@ -151,6 +153,8 @@ def main() -> None:
     parser.add_argument("--config", default="default", help=argparse.SUPPRESS)
     parser.add_argument("--warm", action="store_true",
                         help="time a second pass in each process (model loaded, kernels warm)")
+    parser.add_argument("--cuda-graphs", nargs="+", default=["on"], choices=("on", "off"),
+                        help="CUDA-graph replay of the denoiser (several: each in turn)")
     args = parser.parse_args()
     if args.one is not None:  # worker: one measurement, one JSON line
         import torch
@@ -159,7 +163,7 @@ def main() -> None:
             torch.set_num_threads(args.threads)
         print(json.dumps(run_one(args.wav, args.one, args.device, args.config,
                                  args.checkpoint, args.steps, args.guidance,
-                                 args.precision[0], args.warm)))
+                                 args.precision[0], args.warm, args.cuda_graphs[0] == "on")))
         return
     import torch
 
@@ -173,11 +177,13 @@ def main() -> None:
     wavs = {s: synthetic_recording(s, Path(tmp.name) / f"audio_{s:g}.wav") for s in args.lengths}
     for device in devices:
         config = args.cuda_config if device.startswith("cuda") else args.cpu_config
-        for seconds, precision in ((s, p) for s in args.lengths for p in args.precision):
+        graph_modes = args.cuda_graphs if device.startswith("cuda") else ["off"]
+        for seconds, precision, graphs in ((s, p, g) for s in args.lengths
+                                           for p in args.precision for g in graph_modes):
             cmd = [sys.executable, __file__, "--one", str(seconds), "--wav", str(wavs[seconds]),
                    "--device", device,
                    "--config", config, "--steps", str(args.steps), "--guidance",
-                   str(args.guidance), "--precision", precision]
+                   str(args.guidance), "--precision", precision, "--cuda-graphs", graphs]
             if args.checkpoint:
                 cmd += ["--checkpoint", args.checkpoint]
             if args.threads:
@@ -194,7 +200,8 @@ def main() -> None:
                   f"{r['rest_s']:>7.2f} {r['total_s']:>8.2f} {r['motion_s_per_s']:>11.2f} "
                   f"{r['peak_mb']:>9.0f}  {r['model']}, DDIM {r['steps']}, w {r['guidance']:g}"
                   f", {r['precision']}, {r['threads']} threads"
-                  f"{', warm' if r['warm'] else ''}", flush=True)
+                  f"{', warm' if r['warm'] else ''}"
+                  f"{', CUDA graphs' if r.get('cuda_graphs') else ''}", flush=True)
     tmp.cleanup()
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))

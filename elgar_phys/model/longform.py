@@ -28,6 +28,7 @@ from collections.abc import Callable
 
 import torch
 
+from elgar_phys.model.cuda_graph import GraphedPredictor
 from elgar_phys.model.denoiser import Denoiser
 from elgar_phys.model.diffusion import Diffusion, X0Guidance
 
@@ -87,12 +88,14 @@ def sample_long(model: Denoiser, diffusion: Diffusion, features: torch.Tensor,
                 eta: float = 0.0, generator: torch.Generator | None = None,
                 x0_guidance: X0Guidance | None = None, x0_guidance_scale: float = 1.0,
                 chunk_windows: int = 256, batch_windows: int = 64, progress=None,
-                chunk_guidance: ChunkGuidance | None = None) -> torch.Tensor:
+                chunk_guidance: ChunkGuidance | None = None, cuda_graphs: bool = False
+                ) -> torch.Tensor:
     """(T, motion_dim) normalised motion for (T, audio_dim) normalised features, any T >= 1.
 
     x0_guidance, when given, sees each chunk's fused timeline (1, L, motion_dim) at every step;
     chunk_guidance(first_frame, L) instead gives each chunk its own (see the module's notes).
-    `progress(done_windows, total_windows)` is called after each chunk.
+    `progress(done_windows, total_windows)` is called after each chunk. cuda_graphs: on a
+    GPU, each chunk's window predictor is captured once and replayed (`GraphedPredictor`).
     """
     if x0_guidance is not None and chunk_guidance is not None:
         raise ValueError("give x0_guidance or chunk_guidance, not both")
@@ -123,7 +126,8 @@ def sample_long(model: Denoiser, diffusion: Diffusion, features: torch.Tensor,
             guide = x0_guidance if chunk_guidance is None else chunk_guidance(
                 chunk[0], chunk[-1] - chunk[0] + window)
             _sample_chunk(model, diffusion, feats, out, chunk, window, overlap, steps, guidance,
-                          eta, generator, guide, x0_guidance_scale, batch_windows, known_end)
+                          eta, generator, guide, x0_guidance_scale, batch_windows, known_end,
+                          cuda_graphs)
             if progress is not None:
                 progress(done, len(starts))
             if done >= len(starts):
@@ -140,7 +144,8 @@ def sample_long(model: Denoiser, diffusion: Diffusion, features: torch.Tensor,
 def _sample_chunk(model: Denoiser, diffusion: Diffusion, feats: torch.Tensor, out: torch.Tensor,
                   starts: list[int], window: int, overlap: int, steps: int, guidance: float,
                   eta: float, generator, x0_guidance, x0_guidance_scale: float,
-                  batch_windows: int, known_end: int | None) -> None:
+                  batch_windows: int, known_end: int | None, cuda_graphs: bool = False
+                  ) -> None:
     """Sample the windows at `starts` together and write the fused result into `out`; frames
     before `known_end` are final in `out` already and are in-painted as known."""
     dev, dtype = feats.device, feats.dtype
@@ -163,6 +168,8 @@ def _sample_chunk(model: Denoiser, diffusion: Diffusion, feats: torch.Tensor, ou
                 preds.append(diffusion.guided_x0(model, xb, tb, condition, guidance))
             return line.fuse(torch.cat(preds))
 
+        if cuda_graphs and dev.type == "cuda":
+            predict = GraphedPredictor(predict)
         known = known_mask = None
         if known_end is not None:
             known = out[s0:s0 + line.length][None]

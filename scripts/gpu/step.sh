@@ -3,10 +3,14 @@
 # probe that sets the schedule's length) -> train the three ablations side by side until END
 # seconds into the call -> export their EMA weights and the logs into $OUT.
 # Env: END, SYNTH_END, TRAIN_S (training seconds planned over all calls), ABL, BATCH, STEPS (skip the
-# probe), BENCH=1 (BENCH_ARGS, e.g. --warm), BATCH_FRAMES, PROBE_S.
+# probe), BENCH=1 (BENCH_ARGS, e.g. --warm), BATCH_FRAMES, PROBE_S,
+# GPU_TESTS=1 (GPU_TEST_FILES).
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
+if [ "${BENCH:-0}" = 1 ]; then  # the bench compares graph replay on/off and runs the GPU tests
+  GPU_TESTS=${GPU_TESTS:-1}; BENCH_S=$(( ${BENCH_S:-0} > 150 ? ${BENCH_S:-0} : 150 ))
+fi
 train_one() {  # ablation out seconds steps
   python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $1 \
     --batch-size $B --steps $4 --lr 4e-4 --warmup-steps 300 --ema-decay 0.999 \
@@ -54,9 +58,12 @@ for ab in $ABL; do
   last=$(ls -d $c/step_* | sort | tail -1)
   python3 -m elgar_phys.checkpoint export $last $OUT/$ab > /dev/null && echo "$ab: $last"
 done
+if [ "${GPU_TESTS:-0}" = 1 ]; then  # the tests that need a GPU (skipped on the CPU)
+  python3 -m pytest -q -p no:cacheprovider ${GPU_TEST_FILES:-tests/test_cuda_graph.py} 2>&1 | tail -5
+fi
 if [ "${BENCH:-0}" = 1 ]; then
   python3 scripts/bench_generate.py --devices ${BENCH_DEV:-cuda} --lengths ${BENCH_LEN:-10 60 180} \
-      ${BENCH_ARGS:-} --json $W/bench.json 2>&1 | tail -12
+      --cuda-graphs ${BENCH_GRAPHS:-on off} ${BENCH_ARGS:-} --json $W/bench.json 2>&1 | tail -12
 fi
 tar czf $OUT/logs.tgz -C $W $(cd $W; ls -d *.log runs/*/log.jsonl steps bench.json 2>/dev/null)
 echo "end at $(elapsed)s"

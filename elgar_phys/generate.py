@@ -73,6 +73,11 @@ class GenerateConfig:
     # shifts; held-out pieces, projection alone: implied pitch 95.4 / 94.5 / 93.9 % at 0.02 /
     # 0.05 / 0.15, the demo's jerk 175 / 121 / ~70 against 163 unrefined.
     refine_acceleration: float = 0.05
+    # Re-pose short runs of frames that stay deep inside between checks (refine.RepairConfig).
+    # With the shipped model it took held-out clip 1's thumb in the fingerboard from 17.3 to
+    # 2.0 mm and clip 4's from 15.0 to 6.5 mm and left the other three pieces as they were
+    # (scripts/model_table.py --refine [--no-repair]); a sample that passes early is untouched.
+    refine_repair: bool = True
 
     def windows_at_once(self) -> tuple[int, int]:
         """(chunk_windows, batch_windows) with the device's defaults filled in."""
@@ -276,16 +281,18 @@ def generate(audio: str | Path | None = None, features: str | Path | np.ndarray 
              checkpoint: LoadedModel | str | Path | None = None, seed: int = 0,
              guidance: float = 2.0, steps: int = 50, device: str = "cpu",
              refine: bool = False, overlap: int = OVERLAP_FRAMES,
-             warn: Callable[[str], None] | None = None) -> Motion:
+             warn: Callable[[str], None] | None = None, repair: bool = True) -> Motion:
     """Motion for a recording (the shipped demo when neither `audio` nor `features` is given).
 
     `features` is a (T, F) array or a `.npy` file of raw features in the checkpoint's feature
     spec. Audio without playing (under 2 % voiced frames: silence, noise) gives the resting
     performer and a warning instead of a sample. `refine`: physics guidance of the sampler, then
-    the post-hoc projection of elgar_phys.refine (`GenerateConfig.guide`, `refine_steps`).
+    the post-hoc projection of elgar_phys.refine (`GenerateConfig.guide`, `refine_steps`);
+    `repair`: with `GenerateConfig.refine_repair`.
     """
     return generate_detailed(audio, features, checkpoint, GenerateConfig(
-        seed=seed, guidance=guidance, steps=steps, overlap=overlap, device=device),
+        seed=seed, guidance=guidance, steps=steps, overlap=overlap, device=device,
+        refine_repair=repair),
         refine=refine, warn=warn).motion
 
 
@@ -352,14 +359,15 @@ def generate_detailed(audio: str | Path | None = None,
     result = Generation(motion, targets, resting, guidance=guide, timings=timings)
     if refine and config.refine_steps > 0:
         from elgar_phys.objective import ObjectiveConfig, ObjectiveWeights
-        from elgar_phys.refine import RefineConfig, refine_in_blocks
+        from elgar_phys.refine import RefineConfig, RepairConfig, refine_in_blocks
 
         # Tangent-plane SDF costs between exact queries; a check after each round.
         refined, info = refine_in_blocks(motion, targets, RefineConfig(
             steps=config.refine_steps, min_steps=min(config.refine_min_steps, config.refine_steps),
             check_every=max(1, min(config.refine_round_steps, config.refine_steps)),
             objective=ObjectiveConfig(sdf_mode="linear", weights=ObjectiveWeights(
-                acceleration=config.refine_acceleration)), device=config.device),
+                acceleration=config.refine_acceleration)), device=config.device,
+            repair=RepairConfig() if config.refine_repair else None),
             block_frames=config.refine_block_frames)
         lap("refine")
         result = Generation(refined, targets, resting, motion, info, guide, timings)

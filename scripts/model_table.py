@@ -8,7 +8,9 @@ checked against the recording's f0 (torchcrepe) with the clip's own performance 
 for BF1 and BCS. Printed: mean FCD, BSD, BF1, BCS, implied-pitch accuracy, string agreement and
 the worst penetration over pair classes (max depth, share of penetrating frames; means over the
 clips, then the worst clip's) and jerk, per model; with --refine, each model's `generate
---refine` samples (the defaults) in a second row. --per-clip also prints every clip's figures.
+--refine` samples (the defaults) in a second row (--only-refined: that row alone; --no-repair:
+without the repair of stuck runs). --per-clip also prints every clip's figures; --clips limits
+the split to the clips named.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ def held_out(data: Path, split: str) -> list[str]:
 
 
 def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance: float,
-             device: str, refine: bool = False) -> list[dict]:
+             device: str, refine: bool = False, repair: bool = True) -> list[dict]:
     from elgar_phys.check import CheckConfig, check_motion
     from elgar_phys.checkpoint import load_checkpoint
     from elgar_phys.generate import generate
@@ -44,7 +46,7 @@ def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance
     for name in names:
         features = np.load(data / "features" / f"{name}.npy").astype(np.float32)
         motion = generate(features=features, checkpoint=model, seed=0, guidance=guidance,
-                          steps=steps, device=device, refine=refine)
+                          steps=steps, device=device, refine=refine, repair=repair)
         reference = load_motion(data / "clips" / f"{name}.npz")
         targets = targets_from_audio(data / "clips" / f"{name}.wav", motion.num_frames,
                                      motion.fps)
@@ -79,10 +81,14 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--refine", action="store_true",
                         help="a second row per model: generate --refine with its defaults")
+    parser.add_argument("--no-repair", action="store_true",
+                        help="refine without GenerateConfig.refine_repair (stuck runs' repair)")
+    parser.add_argument("--only-refined", action="store_true", help="skip the plain rows")
+    parser.add_argument("--clips", nargs="+", default=None, help="only these clips of the split")
     parser.add_argument("--per-clip", action="store_true", help="also every clip's figures")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    names = held_out(args.data, args.split)
+    names = [n for n in held_out(args.data, args.split) if not args.clips or n in args.clips]
     if not names:
         raise SystemExit(f"{args.data}: no clips in split {args.split!r}")
     header = ["model", *(c[0] for c in COLUMNS), "penetration max mm", "penetrating frames %",
@@ -91,10 +97,12 @@ def main() -> None:
     start = time.perf_counter()
     for spec in args.model:
         label, _, checkpoint = spec.rpartition("=")
-        for refine in (False, True) if args.refine else (False,):
+        modes = (True,) if args.only_refined else (False, True) if args.refine else (False,)
+        for refine in modes:
             rows = evaluate(args.data, names, checkpoint, args.steps, args.guidance,
-                            args.device, refine)
-            cells = [(label or checkpoint) + (", --refine" if refine else "")]
+                            args.device, refine, not args.no_repair)
+            cells = [(label or checkpoint) + (", --refine" if refine else "")
+                     + (" (no repair)" if refine and args.no_repair else "")]
             cells += [f"{mean(rows, key) * scale:.2f}" if key in ("bf1", "bcs")
                       else f"{mean(rows, key) * scale:.1f}" for _, key, scale in COLUMNS]
             cells += [f"{mean(rows, 'penetration_max_mm'):.1f}",

@@ -2,15 +2,17 @@
 # The exact recipe behind the shipped model: build the synthetic dataset, train, export.
 #
 #   scripts/train_default.sh short-data  # the shipped model's 2-h set (GPU performer, seed 0)
-#   scripts/train_default.sh short       # the shipped model and its two ablations, side by side
+#   scripts/train_default.sh short       # Table 1: the three loss sets, 4000 steps, side by side
 #                                        # on one GPU -> runs/short_{no_icl,hicl,hicl_bicl}
+#   scripts/train_default.sh shipped     # the shipped model: HICL + BICL, 20015 steps -> runs/shipped
+#                                        # (then RUN=shipped scripts/train_default.sh export)
 #   scripts/train_default.sh data        # synthetic dataset into $DATA (GPU performer)
-#   scripts/train_default.sh default     # the shipped "compact" model -> runs/default
+#   scripts/train_default.sh default     # compact on the full schedule (90k steps) -> runs/default
 #   scripts/train_default.sh export      # runs/$RUN/final (RUN=default) -> elgar_phys/data/default_model
 #   scripts/train_default.sh paper       # ELGAR-size model (8 blocks, width 512) -> runs/paper
 #   scripts/train_default.sh ablations   # no_icl / hicl / hicl_bicl at the paper size
 #   scripts/train_default.sh cpu-data    # the 10-minute set of the CPU fallback (seed 1)
-#   scripts/train_default.sh cpu         # the CPU fallback behind the shipped model -> runs/cpu
+#   scripts/train_default.sh cpu         # the CPU fallback (the model shipped before) -> runs/cpu
 #
 # Every training command resumes exactly from its run folder's latest checkpoint when run
 # again, so a run can be split over several sessions: STOP_AT=<step> or TIME_LIMIT=<seconds>
@@ -45,22 +47,31 @@ train() {  # train RUN CONFIG ABLATION
         --log-every 50 --seed "$SEED" --num-workers "$WORKERS" --device "$DEVICE" $STOP $LIMIT
 }
 
-short_train() {  # the shipped model's recipe: compact, 4000 steps of batch 64, ~8 min on one GPU
-    "$BIN/python" -m elgar_phys.train --data "$SHORT_DATA" --out "runs/short_$1" \
-        --config compact --ablation "$1" --batch-size 64 --steps 4000 --lr 4e-4 \
+short_train() {  # ABLATION OUT STEPS: compact (width 192), batch 64, on one GPU
+    "$BIN/python" -m elgar_phys.train --data "$SHORT_DATA" --out "$2" \
+        --config compact --ablation "$1" --batch-size 64 --steps "$3" --lr 4e-4 \
         --warmup-steps 300 --ema-decay 0.999 --checkpoint-every 500 --keep-checkpoints 2 \
         --val-every 1000000 --log-every 25 --num-workers 4 --device "$DEVICE" --seed 0 $LIMIT
 }
 
 case "${1:-}" in
     short-data)
-        # 240 clips of 30 s; about 14 minutes on one H200 with 16 cores.
+        # 240 clips of 30 s; 290 s on one H200 with 16 cores, 80 clips per solve (the solve
+        # is bound by kernel launches: 14 clips took 45 s, 80 clips 86 s).
         "$BIN/elgar-phys" synth --out "$SHORT_DATA" --hours 2 --seed 0 --device cuda \
-            --jobs 15 --batch-frames 12000 --clip-seconds 30
+            --jobs 15 --batch-frames 72000 --clip-seconds 30
         ;;
     short)
-        for ablation in no_icl hicl hicl_bicl; do short_train "$ablation" & done
-        wait  # then: RUN=short_hicl_bicl scripts/train_default.sh export
+        for ablation in no_icl hicl hicl_bicl; do
+            short_train "$ablation" "runs/short_$ablation" 4000 &
+        done
+        wait  # about 8 minutes on one H200
+        ;;
+    shipped)
+        # One run alone, 20015 steps: the schedule scripts/gpu/step.sh's probe sized for 900 s
+        # of training on one H200 (about 1500-2000 samples/s). It ran as three calls of at most
+        # 10 minutes, each resuming from the last checkpoint (TIME_LIMIT=seconds per call).
+        short_train hicl_bicl runs/shipped 20015
         ;;
     data)
         "$BIN/elgar-phys" synth --out "$DATA" --hours "$HOURS" --seed "$SEED" --device cuda \

@@ -88,6 +88,9 @@ class TrainConfig:
     val_ddim_steps: int = 20
     val_guidance: float = 2.0
     resume: bool = True  # continue from the run folder's latest checkpoint if there is one
+    # A fresh run's weights (model and EMA) from a checkpoint or export of the same shape, e.g.
+    # the shipped model; optimizer and schedule start anew. Ignored when the run resumes.
+    init_from: str | None = None
     stop_at: int | None = None  # end this process at this step (scheduled stop; resume later)
     time_limit_s: float | None = None  # end this process (with a checkpoint) after this long
     progress: bool = True
@@ -440,6 +443,27 @@ def prune_checkpoints(out: Path, keep: int) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
+def init_weights(path: Path, s: Setup, dist_info: Distributed) -> None:
+    """Model and EMA from the EMA weights of checkpoint `path` (a training checkpoint or an
+    export), which must have this run's denoiser shape and feature version."""
+    from elgar_phys.features import FEATURE_VERSION
+
+    data = ckpt.read_config(path)
+    if int(data["feature_version"]) != int(FEATURE_VERSION):
+        raise UsageError(f"{path}: features version {data['feature_version']}, this code "
+                         f"computes {FEATURE_VERSION}")
+    shape = {k: v for k, v in s.denoiser_config.to_dict().items() if k != "dropout"}
+    if {k: v for k, v in data["denoiser"].items() if k != "dropout"} != shape:
+        raise UsageError(f"{path}: its denoiser ({data['denoiser']}) is not this run's "
+                         f"({shape})")
+    tensors = ckpt.verified_tensors(path, data, ckpt.EMA_FILE, dist_info.device)
+    model = ckpt.unwrap(s.model)
+    state = {k: v.to(model.state_dict()[k].dtype) if k in model.state_dict() else v
+             for k, v in tensors.items()}  # an export holds float16
+    ckpt.load_weights(model, state, path / ckpt.EMA_FILE)
+    ckpt.load_weights(s.ema, state, path / ckpt.EMA_FILE)
+
+
 def resume_from(path: Path, s: Setup, config: TrainConfig, dist_info: Distributed) -> int:
     """Load model, EMA, optimizer and this rank's random states; returns the step."""
     data = ckpt.read_config(path)
@@ -633,6 +657,8 @@ def _train(config: TrainConfig, dist_info: Distributed) -> TrainResult:
     s = build(config, dist_info)
     start = latest_checkpoint(out) if config.resume else None
     step = resume_from(start, s, config, dist_info) if start is not None else 0
+    if start is None and config.init_from:
+        init_weights(Path(config.init_from), s, dist_info)
     if dist_info.is_main:
         out.mkdir(parents=True, exist_ok=True)
         (out / "train_config.json").write_text(json.dumps(config.to_dict(), indent=1))
@@ -800,6 +826,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--w-bow", type=float, default=None, help="BICL weight override")
     parser.add_argument("--device", default=d.device, help="auto | cpu | cuda")
     parser.add_argument("--no-bf16", action="store_true", help="float32 on CUDA too")
+    parser.add_argument("--init-from", default=None, metavar="CHECKPOINT",
+                        help="start a new run from these weights (e.g. the shipped model)")
     parser.add_argument("--no-resume", action="store_true",
                         help="start over even if the run folder has checkpoints")
     parser.add_argument("--stop-at", type=int, default=None,

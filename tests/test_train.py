@@ -147,6 +147,21 @@ def test_time_limit_ends_the_process_with_a_checkpoint(data, tmp_path):
     assert train(_config(data, tmp_path / "r", steps=2, val_every=100)).step == 2
 
 
+def test_a_new_run_starts_from_an_exported_model(data, tmp_path):
+    first = train(_config(data, tmp_path / "a", steps=2, val_every=100))
+    exported = ckpt.load_checkpoint(first.final).denoiser.state_dict()
+    # lr 0 (AdamW's decay is lr-scaled too): the weights stay where the export put them.
+    second = train(_config(data, tmp_path / "b", steps=1, val_every=100, lr=0.0,
+                           init_from=str(first.final)))
+    state = _state(second.last_checkpoint)
+    for k, v in exported.items():
+        assert torch.equal(state[ckpt.MODEL_FILE][k], v), k
+        assert torch.equal(state[ckpt.EMA_FILE][k], v), k
+    with pytest.raises(UsageError, match="denoiser"):
+        train(_config(data, tmp_path / "c", config="compact", steps=1, val_every=100,
+                      init_from=str(first.final)))
+
+
 def test_resume_refuses_changed_settings(data, tmp_path):
     train(_config(data, tmp_path / "r", steps=2, val_every=100))
     with pytest.raises(UsageError, match="changed settings.*batch_size"):

@@ -4,7 +4,8 @@
 # seconds into the call -> export their EMA weights and the logs into $OUT.
 # Env: END, SYNTH_END, TRAIN_S (training seconds planned over all calls), ABL, BATCH, STEPS (skip the
 # probe), BENCH=1 (BENCH_ARGS, e.g. --warm), BATCH_FRAMES, PROBE_S,
-# GPU_TESTS=1 (GPU_TEST_FILES).
+# GPU_TESTS=1 (GPU_TEST_FILES), INIT=CHECKPOINT (a new run starts from its weights, e.g.
+# elgar_phys/data/default_model).
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
@@ -15,7 +16,8 @@ train_one() {  # ablation out seconds steps
   python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $1 \
     --batch-size $B --steps $4 --lr 4e-4 --warmup-steps 300 --ema-decay 0.999 \
     --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \
-    --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress
+    --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress \
+    ${INIT:+--init-from $INIT}
 }
 left=$(( ${SYNTH_END:-$((END - 60))} - $(elapsed) ))
 if [ $left -gt 20 ]; then

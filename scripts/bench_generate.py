@@ -90,7 +90,7 @@ def load_model(device: str, config: str, checkpoint: str | None):
 
 def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str | None,
             steps: int, guidance: float, precision: str = "auto", warm: bool = False,
-            cuda_graphs: bool = True) -> dict:
+            cuda_graphs: bool = True, batch_windows: int | None = None) -> dict:
     import torch
 
     from elgar_phys.features import features_from_file
@@ -105,7 +105,8 @@ def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str
     torch.set_num_threads(max(1, torch.get_num_threads()))
     model, source = load_model(device, config, checkpoint)
     gen_config = GenerateConfig(steps=steps, guidance=guidance, device=device,
-                                precision=precision, cuda_graphs=cuda_graphs)
+                                precision=precision, cuda_graphs=cuda_graphs,
+                                batch_windows=batch_windows)
     if warm:  # one untimed pass first: a loaded service's steady state, not a cold start
         sample_motion_vectors(model, features_from_file(wav, model.feature_spec, device=device),
                               gen_config)
@@ -130,7 +131,8 @@ def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str
             "rest_s": t3 - t2, "total_s": t3 - t0,
             "motion_s_per_s": seconds / (t3 - t0), "peak_mb": peak_mb,
             "threads": torch.get_num_threads(), "warm": warm,
-            "cuda_graphs": cuda_graphs and device.startswith("cuda")}
+            "cuda_graphs": cuda_graphs and device.startswith("cuda"),
+            "batch_windows": gen_config.windows_at_once()[1]}
 
 
 def main() -> None:
@@ -155,6 +157,9 @@ def main() -> None:
                         help="time a second pass in each process (model loaded, kernels warm)")
     parser.add_argument("--cuda-graphs", nargs="+", default=["on"], choices=("on", "off"),
                         help="CUDA-graph replay of the denoiser (several: each in turn)")
+    parser.add_argument("--batch-windows", type=int, nargs="+", default=[0],
+                        help="windows per forward pass (0: GenerateConfig's default; several: "
+                        "each in turn)")
     args = parser.parse_args()
     if args.one is not None:  # worker: one measurement, one JSON line
         import torch
@@ -163,7 +168,8 @@ def main() -> None:
             torch.set_num_threads(args.threads)
         print(json.dumps(run_one(args.wav, args.one, args.device, args.config,
                                  args.checkpoint, args.steps, args.guidance,
-                                 args.precision[0], args.warm, args.cuda_graphs[0] == "on")))
+                                 args.precision[0], args.warm, args.cuda_graphs[0] == "on",
+                                 args.batch_windows[0] or None)))
         return
     import torch
 
@@ -178,12 +184,14 @@ def main() -> None:
     for device in devices:
         config = args.cuda_config if device.startswith("cuda") else args.cpu_config
         graph_modes = args.cuda_graphs if device.startswith("cuda") else ["off"]
-        for seconds, precision, graphs in ((s, p, g) for s in args.lengths
-                                           for p in args.precision for g in graph_modes):
+        runs = [(s, p, g, b) for s in args.lengths for p in args.precision for g in graph_modes
+                for b in args.batch_windows]
+        for seconds, precision, graphs, batch in runs:
             cmd = [sys.executable, __file__, "--one", str(seconds), "--wav", str(wavs[seconds]),
                    "--device", device,
                    "--config", config, "--steps", str(args.steps), "--guidance",
-                   str(args.guidance), "--precision", precision, "--cuda-graphs", graphs]
+                   str(args.guidance), "--precision", precision, "--cuda-graphs", graphs,
+                   "--batch-windows", str(batch)]
             if args.checkpoint:
                 cmd += ["--checkpoint", args.checkpoint]
             if args.threads:
@@ -199,7 +207,7 @@ def main() -> None:
             print(f"{device:<6} {seconds:>8g} {r['features_s']:>11.2f} {r['sampling_s']:>11.2f} "
                   f"{r['rest_s']:>7.2f} {r['total_s']:>8.2f} {r['motion_s_per_s']:>11.2f} "
                   f"{r['peak_mb']:>9.0f}  {r['model']}, DDIM {r['steps']}, w {r['guidance']:g}"
-                  f", {r['precision']}, {r['threads']} threads"
+                  f", {r['precision']}, {r['threads']} threads, {r['batch_windows']} a pass"
                   f"{', warm' if r['warm'] else ''}"
                   f"{', CUDA graphs' if r.get('cuda_graphs') else ''}", flush=True)
     tmp.cleanup()

@@ -8,7 +8,8 @@ Weights are random: speed does not depend on them. Prints wall time and the proc
 time: on a machine others are loading, the CPU time is the steadier figure. --compare-key-cache
 times the window with and without the cached cross-attention keys, alternating, as a ratio.
 --compare-attention times the window with the CPU attention (`denoiser.softmax_attention`)
-and with PyTorch's fused kernel, in float32 and in bfloat16, alternating.
+and with PyTorch's fused kernel, in float32 and in bfloat16, alternating. --compare-softmax
+times the bfloat16 window with the softmax in bfloat16 and from a float32 copy, alternating.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ def main() -> None:
     ap.add_argument("--long", type=float, default=0.0, help="seconds of long-form audio to time")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--compare-attention", action="store_true")
+    ap.add_argument("--compare-softmax", action="store_true")
     ap.add_argument("--compare-key-cache", action="store_true",
                     help="also time the window with the keys recomputed at every step")
     args = ap.parse_args()
@@ -68,6 +70,8 @@ def main() -> None:
         compare_key_cache(model, diffusion, audio, gen, args)
     if args.compare_attention:
         compare_attention(model, diffusion, audio, gen, args)
+    if args.compare_softmax:
+        compare_softmax(model, diffusion, audio, gen, args)
     if args.long > 0:
         feats = torch.randn(int(args.long * 30), audio_dim, device=args.device)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -87,18 +91,62 @@ def compare_attention(model: Denoiser, diffusion: Diffusion, audio: torch.Tensor
 
     for dtype in (torch.float32, torch.bfloat16):
         times: dict[bool, list[float]] = {True: [], False: []}
-        with model.computing_in(dtype):
+        with model.computing_in(dtype) as m:  # on the CPU, bfloat16 is a bfloat16 copy
             for _ in range(args.repeats):
                 for plain in (True, False):
                     Attention.plain_on_cpu = plain
                     c0 = time.process_time()
-                    diffusion.ddim_sample(model, audio, steps=args.steps,
+                    diffusion.ddim_sample(m, audio, steps=args.steps,
                                           guidance=args.guidance, generator=gen.manual_seed(0))
                     times[plain].append(time.process_time() - c0)
         plain, fused = min(times[True]), min(times[False])
         print(f"attention, {str(dtype).split('.')[-1]}: CPU {plain:.2f} s with the plain "
               f"softmax product, {fused:.2f} s with the fused kernel ({fused / plain:.2f}x)")
     Attention.plain_on_cpu = True
+
+
+def _softmax_from_float32(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor,
+                          dropout: float = 0.0) -> torch.Tensor:
+    """The attention with its softmax taken from a float32 copy of the scores (the former
+    `softmax_attention`), for comparison."""
+    scores = (q @ k.transpose(-1, -2)) * q.shape[-1] ** -0.5
+    return torch.softmax(scores.float(), dim=-1).to(v.dtype) @ v
+
+
+def compare_softmax(model: Denoiser, diffusion: Diffusion, audio: torch.Tensor,
+                    gen: torch.Generator, args: argparse.Namespace) -> None:
+    """CPU time of bfloat16 sampling with the softmax in bfloat16 and from a float32 copy,
+    runs interleaved: the window, or with --long that much long-form audio (16 windows a
+    forward pass, as `generate` on the CPU)."""
+    import elgar_phys.model.denoiser as denoiser
+
+    feats = torch.randn(int(args.long * 30), audio.shape[-1], device=args.device)
+
+    def sample(m: Denoiser) -> None:
+        if args.long > 0:
+            sample_long(m, diffusion, feats, steps=args.steps, guidance=args.guidance,
+                        generator=gen.manual_seed(0), chunk_windows=64, batch_windows=16)
+        else:
+            diffusion.ddim_sample(m, audio, steps=args.steps, guidance=args.guidance,
+                                  generator=gen.manual_seed(0))
+
+    own = denoiser.softmax_attention
+    cpu: dict[bool, list[float]] = {True: [], False: []}
+    wall: dict[bool, list[float]] = {True: [], False: []}
+    with model.computing_in(torch.bfloat16) as m:
+        for _ in range(args.repeats):
+            for native in (True, False):
+                denoiser.softmax_attention = own if native else _softmax_from_float32
+                t0, c0 = time.perf_counter(), time.process_time()
+                sample(m)
+                cpu[native].append(time.process_time() - c0)
+                wall[native].append(time.perf_counter() - t0)
+    denoiser.softmax_attention = own
+    what = f"{args.long:g} s long-form" if args.long > 0 else "the window"
+    for label, t in (("CPU", cpu), ("wall", wall)):
+        native, copy = min(t[True]), min(t[False])
+        print(f"bfloat16 softmax, {what}: {label} {native:.2f} s in bfloat16, {copy:.2f} s from "
+              f"a float32 copy ({copy / native:.2f}x)")
 
 
 def compare_key_cache(model: Denoiser, diffusion: Diffusion, audio: torch.Tensor,

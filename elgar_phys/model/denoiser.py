@@ -87,12 +87,14 @@ def sinusoidal_embedding(positions: torch.Tensor, dim: int, max_period: float = 
 
 def softmax_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dropout: float = 0.0
                       ) -> torch.Tensor:
-    """softmax(q kᵀ / √d) v with the softmax in float32: on the CPU, for sequences as short as
-    one 5-s window, a little faster than the fused kernel in bfloat16 and no slower in float32
-    (scripts/bench_sampling.py --compare-attention)."""
+    """softmax(q kᵀ / √d) v, the softmax in the scores' own dtype: on the CPU, for sequences as
+    short as one 5-s window, faster than the fused kernel (scripts/bench_sampling.py
+    --compare-attention)."""
     scores = (q @ k.transpose(-1, -2)) * q.shape[-1] ** -0.5
-    # Cast first: softmax's own dtype= path reads bfloat16 ~1.4x slower than a float32 copy.
-    weights = torch.softmax(scores.float(), dim=-1).to(v.dtype)
+    # PyTorch's CPU softmax of bfloat16 accumulates in float and rounds once: the same
+    # probabilities as a float32 copy cast back (6e-5 apart at most, the same error against a
+    # float64 reference), 2.4x faster for a batch of windows.
+    weights = torch.softmax(scores, dim=-1)
     if dropout:
         weights = F.dropout(weights, dropout, training=True)
     return weights @ v

@@ -238,19 +238,26 @@ def load_weights(module: nn.Module, tensors: Mapping[str, torch.Tensor], source:
     module.load_state_dict(dict(tensors), strict=True)
 
 
-def build_from_config(config: dict, device: str | torch.device = "cpu"):
-    """(denoiser, diffusion, feature spec, motion normalizer, feature normalizer) from
-    config.json, the denoiser freshly initialised on `device` (the normalizers follow their
-    input's device); CheckpointError when an entry is unusable."""
-    from elgar_phys.features import FEATURE_VERSION, FeatureSpec
-    from elgar_phys.model.denoiser import Denoiser, DenoiserConfig
-    from elgar_phys.model.diffusion import Diffusion
-    from elgar_phys.model.normalizer import Normalizer
+def require_feature_version(config: dict) -> None:
+    """CheckpointError unless config.json's features are the ones this code computes."""
+    from elgar_phys.features import FEATURE_VERSION
 
     if int(config["feature_version"]) != int(FEATURE_VERSION):
         raise CheckpointError(
             f"checkpoint was trained on features version {config['feature_version']}, this "
             f"code computes version {FEATURE_VERSION}: retrain or use a matching release")
+
+
+def build_from_config(config: dict, device: str | torch.device = "cpu"):
+    """(denoiser, diffusion, feature spec, motion normalizer, feature normalizer) from
+    config.json, the denoiser freshly initialised on `device` (the normalizers follow their
+    input's device); CheckpointError when an entry is unusable."""
+    from elgar_phys.features import FeatureSpec
+    from elgar_phys.model.denoiser import Denoiser, DenoiserConfig
+    from elgar_phys.model.diffusion import Diffusion
+    from elgar_phys.model.normalizer import Normalizer
+
+    require_feature_version(config)
     try:
         spec = FeatureSpec.from_dict(config["feature_spec"])
         denoiser_config = DenoiserConfig.from_dict(config["denoiser"])

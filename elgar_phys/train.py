@@ -446,19 +446,16 @@ def prune_checkpoints(out: Path, keep: int) -> None:
 def init_weights(path: Path, s: Setup, dist_info: Distributed) -> None:
     """Model and EMA from the EMA weights of checkpoint `path` (a training checkpoint or an
     export), which must have this run's denoiser shape and feature version."""
-    from elgar_phys.features import FEATURE_VERSION
-
     data = ckpt.read_config(path)
-    if int(data["feature_version"]) != int(FEATURE_VERSION):
-        raise UsageError(f"{path}: features version {data['feature_version']}, this code "
-                         f"computes {FEATURE_VERSION}")
+    ckpt.require_feature_version(data)
     shape = {k: v for k, v in s.denoiser_config.to_dict().items() if k != "dropout"}
     if {k: v for k, v in data["denoiser"].items() if k != "dropout"} != shape:
         raise UsageError(f"{path}: its denoiser ({data['denoiser']}) is not this run's "
                          f"({shape})")
     tensors = ckpt.verified_tensors(path, data, ckpt.EMA_FILE, dist_info.device)
     model = ckpt.unwrap(s.model)
-    state = {k: v.to(model.state_dict()[k].dtype) if k in model.state_dict() else v
+    expected = model.state_dict()
+    state = {k: v.to(expected[k].dtype) if k in expected else v
              for k, v in tensors.items()}  # an export holds float16
     ckpt.load_weights(model, state, path / ckpt.EMA_FILE)
     ckpt.load_weights(s.ema, state, path / ckpt.EMA_FILE)

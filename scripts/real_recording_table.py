@@ -47,6 +47,7 @@ def main() -> None:
     from elgar_phys.check import CheckConfig, check_motion
     from elgar_phys.checkpoint import load_checkpoint
     from elgar_phys.generate import default_model_dir, generate
+    from elgar_phys.guidance import targets_window
     from elgar_phys.motion import load_motion
     from elgar_phys.targets import targets_from_audio
 
@@ -65,9 +66,8 @@ def main() -> None:
         model = load_checkpoint(path, "cpu")
         for refine in (False, True) if args.refine else (False,):
             motion = generate(wav, checkpoint=model, refine=refine)
-            n = min(motion.num_frames, real.num_frames)
-            motion = motion.slice(0, n)
-            report = check_motion(motion, targets_from_audio(wav, n, motion.fps),
+            n = min(motion.num_frames, real.num_frames)  # the recording's f0 is computed once
+            report = check_motion(motion.slice(0, n), targets_window(targets, 0, n),
                                   reference=real.slice(0, n), config=config)
             lines.append(row((label or path) + (", --refine" if refine else ""), report))
     print("\n".join(lines))

@@ -93,7 +93,8 @@ def softmax_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dropout
     scores = (q @ k.transpose(-1, -2)) * q.shape[-1] ** -0.5
     # PyTorch's CPU softmax of bfloat16 accumulates in float and rounds once: the same
     # probabilities as a float32 copy cast back (6e-5 apart at most, the same error against a
-    # float64 reference), 2.4x faster for a batch of windows.
+    # float64 reference), 1.36-1.58x faster long-form sampling (bench_sampling.py
+    # --compare-softmax --long 60|10).
     weights = torch.softmax(scores, dim=-1)
     if dropout:
         weights = F.dropout(weights, dropout, training=True)

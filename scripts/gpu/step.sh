@@ -5,7 +5,7 @@
 # Env: END, SYNTH_END, TRAIN_S (training seconds planned over all calls), ABL, BATCH, STEPS (skip the
 # probe), BENCH=1 (BENCH_ARGS, e.g. --warm), BATCH_FRAMES, PROBE_S,
 # GPU_TESTS=1 (GPU_TEST_FILES), INIT=CHECKPOINT (a new run starts from its weights, e.g.
-# elgar_phys/data/default_model).
+# elgar_phys/data/default_model), SEED (the synthetic set's seed), LR.
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
@@ -14,19 +14,19 @@ if [ "${BENCH:-0}" = 1 ]; then  # the bench compares graph replay on/off and run
 fi
 train_one() {  # ablation out seconds steps
   python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $1 \
-    --batch-size $B --steps $4 --lr 4e-4 --warmup-steps 300 --ema-decay 0.999 \
+    --batch-size $B --steps $4 --lr ${LR:-4e-4} --warmup-steps 300 --ema-decay 0.999 \
     --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \
     --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress \
     ${INIT:+--init-from $INIT}
 }
 left=$(( ${SYNTH_END:-$((END - 60))} - $(elapsed) ))
 if [ $left -gt 20 ]; then
-  timeout -s INT -k 20 $left python3 -m elgar_phys.cli synth --out $DATA --hours $HOURS --seed 0 \
+  timeout -s INT -k 20 $left python3 -m elgar_phys.cli synth --out $DATA --hours $HOURS --seed ${SEED:-0} \
       --device $DEVICE --jobs ${JOBS:-15} --batch-frames ${BATCH_FRAMES:-12000} \
       --clip-seconds ${CLIP_S:-30} ${ITER:+--iterations $ITER} --no-progress >> $W/synth.log 2>&1
   rc=$?; echo "synth rc=$rc at $(elapsed)s"; tail -2 $W/synth.log
   if [ $rc != 0 ] && [ "${PARTIAL_OK:-0}" = 1 ]; then  # train on the clips finished so far
-    python3 -c "from elgar_phys.synth.dataset import BuildConfig, write_manifest as w; from pathlib import Path; print(w(Path('$DATA'), BuildConfig(hours=$HOURS, seed=0, clip_seconds=${CLIP_S:-30})))"
+    python3 -c "from elgar_phys.synth.dataset import BuildConfig, write_manifest as w; from pathlib import Path; print(w(Path('$DATA'), BuildConfig(hours=$HOURS, seed=${SEED:-0}, clip_seconds=${CLIP_S:-30})))"
   fi
 fi
 echo "clips: $(ls $DATA/clips/*.npz 2>/dev/null | wc -l)"

@@ -145,8 +145,6 @@ def save_checkpoint(directory: str | Path, model: nn.Module | None, config: Mapp
     state dict; `dtype` casts floating weights (float16 for the shipped model). `model` may be
     None for an EMA-only export.
     """
-    from elgar_phys.features import FEATURE_VERSION
-
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     files: dict[str, str] = {}
@@ -163,7 +161,7 @@ def save_checkpoint(directory: str | Path, model: nn.Module | None, config: Mapp
         "format": FORMAT_TAG, "format_version": FORMAT_VERSION,
         "denoiser": dict(config["denoiser"]), "diffusion": dict(config["diffusion"]),
         "loss_weights": dict(config.get("loss_weights", {})),
-        "feature_spec": spec, "feature_version": int(FEATURE_VERSION),
+        "feature_spec": spec, "feature_version": int(spec.get("version", 1)),
         "motion_normalizer": normalizers["motion"].to_dict(),
         "feature_normalizer": normalizers["features"].to_dict(),
         "weights": files,
@@ -239,13 +237,16 @@ def load_weights(module: nn.Module, tensors: Mapping[str, torch.Tensor], source:
 
 
 def require_feature_version(config: dict) -> None:
-    """CheckpointError unless config.json's features are the ones this code computes."""
-    from elgar_phys.features import FEATURE_VERSION
+    """CheckpointError unless config.json's features are ones this code computes."""
+    from elgar_phys.features import SUPPORTED_FEATURE_VERSIONS
 
-    if int(config["feature_version"]) != int(FEATURE_VERSION):
+    version = int(config["feature_version"])
+    if version not in SUPPORTED_FEATURE_VERSIONS or version != int(
+            config.get("feature_spec", {}).get("version", version)):
         raise CheckpointError(
             f"checkpoint was trained on features version {config['feature_version']}, this "
-            f"code computes version {FEATURE_VERSION}: retrain or use a matching release")
+            f"code computes versions {SUPPORTED_FEATURE_VERSIONS}: retrain or use a matching "
+            f"release")
 
 
 def build_from_config(config: dict, device: str | torch.device = "cpu"):

@@ -1,11 +1,13 @@
 """Audio features for the model, one row per motion frame (frame t centred at t / fps seconds).
 
 Per frame: log-mel spectrum, chroma, onset strength (spectral flux of the log-mel), f0 and
-voicing (CREPE through `elgar_phys.audio`, the shipped weights) and, for each of the four
-strings, whether it can sound that f0 and the stop fraction it would be stopped at (from
-`elgar_phys.cello`). Everything is numpy + torch (+ torchcrepe): no librosa, so it runs on a
-machine without it. Long recordings are processed in blocks of frames, so memory follows the
-block, not the recording (the samples themselves aside).
+voicing (CREPE through `elgar_phys.audio`, the shipped weights), for each of the four
+strings whether it can sound that f0 and the stop fraction it would be stopped at (from
+`elgar_phys.cello`) and, from version 2, the waveform's polarity (`polarity_columns`): the
+Helmholtz corner travels the other way when the bow turns, so the waveform flips sign at each
+bow change, which no power spectrum can see. Everything is numpy + torch (+ torchcrepe): no
+librosa, so it runs on a machine without it. Long recordings are processed in blocks of
+frames, so memory follows the block, not the recording (the samples themselves aside).
 
 Precomputed features (ELGAR's 4800-d Jukebox arrays, say) come in through `load_feature_array`,
 described by a FeatureSpec of kind "precomputed".
@@ -21,11 +23,14 @@ from functools import lru_cache
 
 import numpy as np
 
-FEATURE_VERSION = 1
+FEATURE_VERSION = 2  # what new datasets and checkpoints get
+SUPPORTED_FEATURE_VERSIONS = (1, 2)  # 1: no polarity columns (the model shipped before)
 N_CHROMA = 12
 N_PITCH = 3  # log2 f0 above C2 (0 where unvoiced), confidence, voiced flag
 N_CONTACT = 8  # per string: playable flag, stop fraction (0 where unplayable)
+N_POLARITY = 2  # skewness of the waveform's first and second differences (version 2)
 PITCH_REF_HZ = 65.406  # C2, the cello's lowest open string
+POLARITY_FLOOR = 1e-3  # RMS (full scale 1) below which a frame's polarity fades to 0
 
 
 class FeatureError(ValueError):
@@ -55,6 +60,9 @@ class FeatureSpec:
     precomputed_dim: int = 0  # width of precomputed arrays (kind "precomputed")
 
     def __post_init__(self) -> None:
+        if int(self.version) not in SUPPORTED_FEATURE_VERSIONS:
+            raise FeatureError(f"feature spec version {self.version} is not one this tool "
+                               f"computes {SUPPORTED_FEATURE_VERSIONS}")
         if self.kind not in ("audio", "precomputed"):
             raise ValueError(f"FeatureSpec.kind must be audio or precomputed, not {self.kind!r}")
         if self.kind == "precomputed" and self.precomputed_dim < 1:
@@ -66,14 +74,19 @@ class FeatureSpec:
     def dim(self) -> int:
         if self.kind == "precomputed":
             return self.precomputed_dim
-        return self.n_mels + N_CHROMA + 1 + N_PITCH + N_CONTACT
+        return sum(self._widths().values())
+
+    def _widths(self) -> dict[str, int]:
+        widths = {"mel": self.n_mels, "chroma": N_CHROMA, "onset": 1, "pitch": N_PITCH,
+                  "contact": N_CONTACT}
+        if self.version >= 2:
+            widths["polarity"] = N_POLARITY
+        return widths
 
     def slices(self) -> dict[str, slice]:
         """Where each group of columns sits (kind "audio")."""
-        widths = {"mel": self.n_mels, "chroma": N_CHROMA, "onset": 1, "pitch": N_PITCH,
-                  "contact": N_CONTACT}
         out, start = {}, 0
-        for name, width in widths.items():
+        for name, width in self._widths().items():
             out[name] = slice(start, start + width)
             start += width
         return out
@@ -191,6 +204,32 @@ def _chroma(samples: np.ndarray, centres: np.ndarray, spec: FeatureSpec,
     return (c / np.maximum(peak, 1e-7)).astype(np.float32)
 
 
+def polarity_columns(samples: np.ndarray, centres: np.ndarray, width: int) -> np.ndarray:
+    """(F, 2) skewness of the first and second differences of the waveform in Hann windows.
+
+    Skewness is odd in the signal: negating the waveform (the bow turning) negates it, while
+    every power spectrum stays the same. The differences weight the upper harmonics, where a
+    sawtooth's corner shows. Frames quieter than POLARITY_FLOOR fade to 0; tanh(skew / 2)
+    bounds the transients.
+    """
+    x = frames_at(samples, centres, width + 2).astype(np.float64)
+    w = _hann(width).astype(np.float64)
+    w /= w.sum()
+    level = np.sqrt(np.sum(w * x[:, 2:] ** 2, axis=1))
+    gate = level ** 2 / (level ** 2 + POLARITY_FLOOR ** 2)
+    out = np.empty((len(centres), N_POLARITY), np.float32)
+    diff = x
+    for k in range(N_POLARITY):
+        diff = np.diff(diff, axis=1)
+        y = diff[:, -width:]
+        y = y - np.sum(w * y, axis=1, keepdims=True)
+        m2 = np.sum(w * y ** 2, axis=1)
+        m3 = np.sum(w * y ** 3, axis=1)
+        skew = m3 / np.maximum(m2, 1e-30) ** 1.5
+        out[:, k] = np.tanh(0.5 * skew) * gate
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # Pitch and contact candidates
 
@@ -299,6 +338,9 @@ def compute_features(samples: np.ndarray, sr: int, spec: FeatureSpec = FeatureSp
         f0, conf, voiced = _pitch_block(samples, start, stop, spec, config, margin)
         out[start:stop, cols["pitch"]] = pitch_columns(f0, conf, voiced)
         out[start:stop, cols["contact"]] = contact_columns(f0, voiced)
+        if "polarity" in cols:
+            out[start:stop, cols["polarity"]] = polarity_columns(
+                samples, centres[-(stop - start):], spec.n_fft)
         if progress is not None:
             progress(stop, total)
     return out

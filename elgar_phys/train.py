@@ -443,13 +443,40 @@ def prune_checkpoints(out: Path, keep: int) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
+AUDIO_INPUT = "audio_encoder.proj.0.weight"  # the one tensor that sees feature columns
+
+
+def _leading_columns(old, new) -> bool:
+    """Whether feature spec `old` is `new` at an earlier version whose column groups sit at
+    the same places in `new` (later versions only append groups)."""
+    if old.kind != "audio" or old.version >= new.version:
+        return False
+    if replace(old, version=new.version) != new:
+        return False
+    new_slices = new.slices()
+    return all(new_slices.get(name) == cols for name, cols in old.slices().items())
+
+
 def init_weights(path: Path, s: Setup, dist_info: Distributed) -> None:
     """Model and EMA from the EMA weights of checkpoint `path` (a training checkpoint or an
-    export), which must have this run's denoiser shape and feature version."""
+    export), which must have this run's denoiser shape and features, or features of an older
+    version whose columns lead this run's: the new columns' input weights then start at zero,
+    so the run starts as the checkpoint's model and learns what the new columns add."""
+    from elgar_phys.features import FeatureSpec
+
     data = ckpt.read_config(path)
     ckpt.require_feature_version(data)
+    old_spec = FeatureSpec.from_dict(data["feature_spec"])
+    widened = old_spec != s.feature_spec
+    if widened and not _leading_columns(old_spec, s.feature_spec):
+        raise UsageError(f"{path}: its features (version {old_spec.version}, {old_spec.dim} "
+                         f"columns) are not a leading part of this run's "
+                         f"(version {s.feature_spec.version}, {s.feature_spec.dim})")
     shape = {k: v for k, v in s.denoiser_config.to_dict().items() if k != "dropout"}
-    if {k: v for k, v in data["denoiser"].items() if k != "dropout"} != shape:
+    theirs = {k: v for k, v in data["denoiser"].items() if k != "dropout"}
+    if widened:
+        theirs["audio_dim"] = shape["audio_dim"]
+    if theirs != shape:
         raise UsageError(f"{path}: its denoiser ({data['denoiser']}) is not this run's "
                          f"({shape})")
     tensors = ckpt.verified_tensors(path, data, ckpt.EMA_FILE, dist_info.device)
@@ -457,6 +484,14 @@ def init_weights(path: Path, s: Setup, dist_info: Distributed) -> None:
     expected = model.state_dict()
     state = {k: v.to(expected[k].dtype) if k in expected else v
              for k, v in tensors.items()}  # an export holds float16
+    if widened:
+        old = state[AUDIO_INPUT]
+        state[AUDIO_INPUT] = torch.cat(
+            [old, old.new_zeros(old.shape[0], s.feature_spec.dim - old.shape[1])], dim=1)
+        if dist_info.is_main:
+            print(f"init from {path}: features version {old_spec.version} -> "
+                  f"{s.feature_spec.version}, {s.feature_spec.dim - old_spec.dim} new input "
+                  f"columns start at zero", file=sys.stderr)
     ckpt.load_weights(model, state, path / ckpt.EMA_FILE)
     ckpt.load_weights(s.ema, state, path / ckpt.EMA_FILE)
 

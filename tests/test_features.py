@@ -14,9 +14,11 @@ from elgar_phys.features import (
     FeatureSpec,
     chroma_filterbank,
     compute_features,
+    frame_centres,
     load_feature_array,
     mel_filterbank,
     mel_to_hz,
+    polarity_columns,
 )
 
 torch.set_num_threads(1)
@@ -125,10 +127,40 @@ def test_bad_audio_raises() -> None:
 def test_spec_round_trip_and_version() -> None:
     spec = FeatureSpec(n_mels=64, pitch_model="full")
     assert FeatureSpec.from_dict(spec.to_dict()) == spec
-    assert spec.dim == 64 + 12 + 1 + 3 + 8
+    assert spec.dim == 64 + 12 + 1 + 3 + 8 + 2
+    assert spec.slices()["polarity"] == slice(88, 90)
+    older = FeatureSpec(version=1, n_mels=64)  # the columns before the polarity's
+    assert older.dim == 64 + 12 + 1 + 3 + 8 and "polarity" not in older.slices()
     assert FeatureSpec(kind="precomputed", precomputed_dim=4800).dim == 4800
     with pytest.raises(FeatureError):
         FeatureSpec.from_dict({**spec.to_dict(), "version": spec.version + 1})
+
+
+def _rising_saw(f0: float, seconds: float) -> np.ndarray:
+    t = np.arange(int(seconds * SR)) / SR
+    return (0.3 * (2 * ((t * f0) % 1.0) - 1)).astype(np.float32)
+
+
+def test_polarity_flips_with_the_waveform_and_spectra_do_not() -> None:
+    saw = _rising_saw(196.0, 1.0)
+    spec = FeatureSpec(pitch_model="tiny")
+    centres = frame_centres(5, 25, SR, spec.fps)
+    up, down = polarity_columns(saw, centres, spec.n_fft), polarity_columns(-saw, centres,
+                                                                           spec.n_fft)
+    assert np.all(up[:, 0] < -0.5)  # a rising ramp, then a drop: the drop is the outlier
+    np.testing.assert_allclose(down, -up, atol=1e-5)
+    a, b = compute_features(saw, SR, spec), compute_features(-saw, SR, spec)
+    cols = spec.slices()
+    np.testing.assert_allclose(a[:, cols["mel"]], b[:, cols["mel"]], atol=1e-4)
+    np.testing.assert_allclose(a[:, cols["polarity"]], -b[:, cols["polarity"]], atol=1e-5)
+    assert np.all(polarity_columns(np.zeros(SR, np.float32), centres, spec.n_fft) == 0)
+
+
+def test_version_1_features_are_version_2_without_the_polarity() -> None:
+    saw = _rising_saw(130.8, 0.5)
+    new, old = FeatureSpec(), FeatureSpec(version=1)
+    np.testing.assert_array_equal(compute_features(saw, SR, old),
+                                  compute_features(saw, SR, new)[:, :old.dim])
 
 
 def test_precomputed_arrays(tmp_path) -> None:

@@ -289,3 +289,20 @@ def test_a_still_bow_on_the_string_damps_it_where_a_lifted_one_lets_it_ring(voic
     played = int((end - 0.5) / 30.0 * SR)  # the gate reads the nearest frame
     np.testing.assert_array_equal(damped[:played], ringing[:played])
     assert rms(damped, int(22 / 30 * SR), n * SR // 30) < 1e-4
+
+
+@pytest.mark.parametrize("voice", VOICES)
+def test_the_waveform_polarity_follows_the_bow_direction_in_both_voices(voice):
+    from elgar_phys.features import FeatureSpec, frame_centres, polarity_columns
+
+    controls = phrase_controls()
+    audio = render_audio(controls, SR, voice)
+    columns = polarity_columns(audio, frame_centres(0, len(controls), SR, controls.fps),
+                               FeatureSpec().n_fft)
+    moving = (np.abs(controls.bow_speed) > 0.03) & (controls.f0_hz > 0)
+    down = np.sign(controls.bow_speed[moving])
+    # One convention for both voices: the first difference's skew is negative on a down-bow
+    # (a rising ramp with a sudden drop), the second's mostly positive (not on A5 in "bowed",
+    # whose few harmonics below the body's roll-off leave little corner).
+    assert np.mean(np.sign(columns[moving, 0]) == -down) > 0.95
+    assert np.mean(np.sign(columns[moving, 1]) == down) > 0.75

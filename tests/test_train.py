@@ -162,6 +162,44 @@ def test_a_new_run_starts_from_an_exported_model(data, tmp_path):
                       init_from=str(first.final)))
 
 
+def _as_version_1(src, dst):
+    """The export at src as if trained on version-1 features (no polarity columns)."""
+    from elgar_phys.features import FeatureSpec
+    from elgar_phys.model.normalizer import Normalizer
+    from elgar_phys.train import AUDIO_INPUT
+
+    config = ckpt.read_config(src)
+    old = FeatureSpec.from_dict({**config["feature_spec"], "version": 1})
+    ema = ckpt.load_tensors(src / ckpt.EMA_FILE)
+    ema[AUDIO_INPUT] = ema[AUDIO_INPUT][:, :old.dim]
+    features = Normalizer.from_dict(config["feature_normalizer"])
+    features = Normalizer(features.mean[:old.dim], features.std[:old.dim])
+    denoiser = {**config["denoiser"], "audio_dim": old.dim}
+    ckpt.save_checkpoint(dst, None, {**config, "denoiser": denoiser}, old,
+                         {"motion": Normalizer.from_dict(config["motion_normalizer"]),
+                          "features": features}, ema_state=ema)
+    return dst
+
+
+def test_a_run_on_newer_features_starts_from_an_older_model(data, tmp_path):
+    from elgar_phys.train import AUDIO_INPUT
+
+    first = train(_config(data, tmp_path / "a", steps=2, val_every=100))
+    older = _as_version_1(first.final, tmp_path / "v1")
+    assert ckpt.read_config(older)["feature_version"] == 1
+    exported = ckpt.load_checkpoint(older).denoiser.state_dict()
+    second = train(_config(data, tmp_path / "b", steps=1, val_every=100, lr=0.0,
+                           init_from=str(older)))
+    state = _state(second.last_checkpoint)[ckpt.EMA_FILE]
+    for k, v in exported.items():
+        if k != AUDIO_INPUT:
+            assert torch.equal(state[k], v), k
+    widened = state[AUDIO_INPUT]
+    assert widened.shape[1] == exported[AUDIO_INPUT].shape[1] + 2
+    assert torch.equal(widened[:, :-2], exported[AUDIO_INPUT])
+    assert not widened[:, -2:].any()  # the polarity columns start unheard
+
+
 def test_resume_refuses_changed_settings(data, tmp_path):
     train(_config(data, tmp_path / "r", steps=2, val_every=100))
     with pytest.raises(UsageError, match="changed settings.*batch_size"):

@@ -27,7 +27,7 @@ from elgar_phys.motion import MODEL_DIM
 @dataclass(frozen=True)
 class DenoiserConfig:
     motion_dim: int = MODEL_DIM
-    audio_dim: int = 104  # features.FeatureSpec().dim
+    audio_dim: int = 106  # features.FeatureSpec().dim
     width: int = 256
     depth: int = 4
     heads: int = 4

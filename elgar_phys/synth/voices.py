@@ -96,6 +96,7 @@ class BowedConfig:
     attack_noise: float = 0.35
     roughness: float = 0.35  # amplitude jitter depth during the onset
     gain: float = 0.12
+    polarity: bool = True  # the waveform flips sign with the bow direction (as in "helmholtz")
 
 
 def _harmonic_amplitudes(f0: np.ndarray, loud: np.ndarray, speed: np.ndarray,
@@ -188,6 +189,12 @@ def render_bowed(controls, sr: int, seed: int, config: BowedConfig | None = None
     bow_gain = curves.audio(env * config.bow_noise * (1.4 - curves.loudness)
                             * np.clip(0.3 + curves.speed / 0.4, 0, 2))
     onset_gain = curves.audio(env * config.attack_noise * (curves.attack + 0.3 * curves.legato))
+    # The waveform's polarity follows the bow direction, as the Helmholtz corner's travel
+    # reverses with the bow; the sign crosses zero smoothly at a bow change. The phases above
+    # make a falling sawtooth, the helmholtz voice's down-bow force a rising one: the minus
+    # keeps one convention for both voices.
+    if config.polarity:
+        harmonic *= -curves.audio(curves.bow_sign)
     out = harmonic * (curves.audio(env) + rough * smooth_noise(rng, n, sr, 120.0))
     # Bow noise pulses with the slips, once per period (cycle 0 = the table's start).
     pulse = 1 + 0.7 * np.cos(cycle * (2 * np.pi / size))

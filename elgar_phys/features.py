@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from fractions import Fraction
 from functools import lru_cache
 
@@ -90,6 +90,17 @@ class FeatureSpec:
             out[name] = slice(start, start + width)
             start += width
         return out
+
+    def leads(self, newer: FeatureSpec) -> bool:
+        """Whether these are `newer`'s features at an earlier version, every column group at
+        the same place (later versions only append groups): newer arrays then hold these
+        as their first `self.dim` columns."""
+        if self.kind != "audio" or self.version >= newer.version:
+            return False
+        if replace(self, version=newer.version) != newer:
+            return False
+        slices = newer.slices()
+        return all(slices.get(name) == cols for name, cols in self.slices().items())
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -446,17 +446,6 @@ def prune_checkpoints(out: Path, keep: int) -> None:
 AUDIO_INPUT = "audio_encoder.proj.0.weight"  # the one tensor that sees feature columns
 
 
-def _leading_columns(old, new) -> bool:
-    """Whether feature spec `old` is `new` at an earlier version whose column groups sit at
-    the same places in `new` (later versions only append groups)."""
-    if old.kind != "audio" or old.version >= new.version:
-        return False
-    if replace(old, version=new.version) != new:
-        return False
-    new_slices = new.slices()
-    return all(new_slices.get(name) == cols for name, cols in old.slices().items())
-
-
 def init_weights(path: Path, s: Setup, dist_info: Distributed) -> None:
     """Model and EMA from the EMA weights of checkpoint `path` (a training checkpoint or an
     export), which must have this run's denoiser shape and features, or features of an older
@@ -468,7 +457,7 @@ def init_weights(path: Path, s: Setup, dist_info: Distributed) -> None:
     ckpt.require_feature_version(data)
     old_spec = FeatureSpec.from_dict(data["feature_spec"])
     widened = old_spec != s.feature_spec
-    if widened and not _leading_columns(old_spec, s.feature_spec):
+    if widened and not old_spec.leads(s.feature_spec):
         raise UsageError(f"{path}: its features (version {old_spec.version}, {old_spec.dim} "
                          f"columns) are not a leading part of this run's "
                          f"(version {s.feature_spec.version}, {s.feature_spec.dim})")

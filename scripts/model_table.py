@@ -37,14 +37,19 @@ def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance
              device: str, refine: bool = False, repair: bool = True) -> list[dict]:
     from elgar_phys.check import CheckConfig, check_motion
     from elgar_phys.checkpoint import load_checkpoint
+    from elgar_phys.features import FeatureSpec
     from elgar_phys.generate import generate
     from elgar_phys.motion import load_motion
     from elgar_phys.targets import targets_from_audio
 
     model = load_checkpoint(checkpoint, device)
+    manifest = json.loads((data / "manifest.json").read_text())
+    # A model of an older feature version reads the leading columns of the set's features.
+    columns = model.feature_spec.dim if model.feature_spec.leads(
+        FeatureSpec.from_dict(manifest["feature_spec"])) else None
     rows = []
     for name in names:
-        features = np.load(data / "features" / f"{name}.npy").astype(np.float32)
+        features = np.load(data / "features" / f"{name}.npy").astype(np.float32)[:, :columns]
         motion = generate(features=features, checkpoint=model, seed=0, guidance=guidance,
                           steps=steps, device=device, refine=refine, repair=repair)
         reference = load_motion(data / "clips" / f"{name}.npz")

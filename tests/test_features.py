@@ -179,3 +179,10 @@ def test_precomputed_arrays(tmp_path) -> None:
             load_feature_array(tmp_path / name)
     with pytest.raises(FeatureError):
         load_feature_array(tmp_path / "f.npy", dim=3)
+
+
+def test_an_older_spec_leads_the_newer_one_only_when_nothing_else_differs() -> None:
+    assert FeatureSpec(version=1).leads(FeatureSpec())
+    assert not FeatureSpec().leads(FeatureSpec(version=1))
+    assert not FeatureSpec(version=1, n_mels=64).leads(FeatureSpec())
+    assert not FeatureSpec(version=1).leads(FeatureSpec(version=1))

@@ -223,20 +223,20 @@ def polarity_columns(samples: np.ndarray, centres: np.ndarray, width: int) -> np
     sawtooth's corner shows. Frames quieter than POLARITY_FLOOR fade to 0; tanh(skew / 2)
     bounds the transients.
     """
-    x = frames_at(samples, centres, width + 2).astype(np.float64)
-    w = _hann(width).astype(np.float64)
+    x = frames_at(samples, centres, width + 2)
+    w = _hann(width)
     w /= w.sum()
-    level = np.sqrt(np.sum(w * x[:, 2:] ** 2, axis=1))
-    gate = level ** 2 / (level ** 2 + POLARITY_FLOOR ** 2)
+    level2 = np.square(x[:, 2:]) @ w
+    gate = level2 / (level2 + POLARITY_FLOOR ** 2)
     out = np.empty((len(centres), N_POLARITY), np.float32)
     diff = x
     for k in range(N_POLARITY):
         diff = np.diff(diff, axis=1)
         y = diff[:, -width:]
-        y = y - np.sum(w * y, axis=1, keepdims=True)
-        m2 = np.sum(w * y ** 2, axis=1)
-        m3 = np.sum(w * y ** 3, axis=1)
-        skew = m3 / np.maximum(m2, 1e-30) ** 1.5
+        y = y - (y @ w)[:, None]
+        y2 = np.square(y)
+        m2 = (y2 @ w).astype(np.float64)
+        skew = ((y2 * y) @ w) / np.maximum(m2, 1e-30) ** 1.5
         out[:, k] = np.tanh(0.5 * skew) * gate
     return out
 

@@ -34,7 +34,8 @@ def held_out(data: Path, split: str) -> list[str]:
 
 
 def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance: float,
-             device: str, refine: bool = False, repair: bool = True) -> list[dict]:
+             device: str, refine: bool = False, repair: bool = True, seed: int = 0
+             ) -> list[dict]:
     from elgar_phys.check import CheckConfig, check_motion
     from elgar_phys.checkpoint import load_checkpoint
     from elgar_phys.features import FeatureSpec
@@ -50,7 +51,7 @@ def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance
     rows = []
     for name in names:
         features = np.load(data / "features" / f"{name}.npy").astype(np.float32)[:, :columns]
-        motion = generate(features=features, checkpoint=model, seed=0, guidance=guidance,
+        motion = generate(features=features, checkpoint=model, seed=seed, guidance=guidance,
                           steps=steps, device=device, refine=refine, repair=repair)
         reference = load_motion(data / "clips" / f"{name}.npz")
         targets = targets_from_audio(data / "clips" / f"{name}.wav", motion.num_frames,
@@ -81,6 +82,7 @@ def main() -> None:
                         help="train | val | test | all (a set built with another seed)")
     parser.add_argument("--model", action="append", required=True, metavar="NAME=CHECKPOINT")
     parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=0, help="the samples' seed")
     parser.add_argument("--guidance", type=float, default=2.0)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=2)
@@ -105,7 +107,7 @@ def main() -> None:
         modes = (True,) if args.only_refined else (False, True) if args.refine else (False,)
         for refine in modes:
             rows = evaluate(args.data, names, checkpoint, args.steps, args.guidance,
-                            args.device, refine, not args.no_repair)
+                            args.device, refine, not args.no_repair, args.seed)
             cells = [(label or checkpoint) + (", --refine" if refine else "")
                      + (" (no repair)" if refine and args.no_repair else "")]
             cells += [f"{mean(rows, key) * scale:.2f}" if key in ("bf1", "bcs")
@@ -124,7 +126,8 @@ def main() -> None:
                           f"{r['penetration_max_mm']:.1f} mm, {r['penetration_frames']:.2%} "
                           f"of frames, jerk {r['jerk_m_s3']:.0f}", flush=True)
     print(f"{len(names)} {args.split} clips (pieces) of {args.data}, "
-          f"DDIM {args.steps}, w = {args.guidance}, {time.perf_counter() - start:.0f} s")
+          f"DDIM {args.steps}, w = {args.guidance}, seed {args.seed}, "
+          f"{time.perf_counter() - start:.0f} s")
     print("\n".join(lines))
 
 

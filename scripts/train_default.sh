@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # The exact recipe behind the shipped model: build the synthetic dataset, train, export.
 #
-#   scripts/train_default.sh short-data  # the shipped model's 2-h set (GPU performer, seed 0)
+#   scripts/train_default.sh short-data  # the 2-h set of stage 1 (GPU performer, seed 0)
 #   scripts/train_default.sh short       # Table 1: the three loss sets, 4000 steps, side by side
 #                                        # on one GPU -> runs/short_{no_icl,hicl,hicl_bicl}
-#   scripts/train_default.sh shipped     # the shipped model: HICL + BICL, 20015 steps -> runs/shipped
-#                                        # (then RUN=shipped scripts/train_default.sh export)
+#   scripts/train_default.sh stage1      # HICL + BICL, 20015 steps on it -> runs/stage1
+#   scripts/train_default.sh polarity-data  # the 2.5-h set of stage 2 (seed 3)
+#   scripts/train_default.sh shipped     # stage 2, the shipped model: 2670 steps on the polarity
+#                                        # set from stage 1's weights, exported into the package
 #   scripts/train_default.sh data        # synthetic dataset into $DATA (GPU performer)
 #   scripts/train_default.sh default     # compact on the full schedule (90k steps) -> runs/default
 #   scripts/train_default.sh export      # runs/$RUN/final (RUN=default) -> elgar_phys/data/default_model
@@ -25,7 +27,9 @@ DATA=${DATA:-data/synth}
 HOURS=${HOURS:-10}               # dataset length; 10 h = ~36k training windows (1-s hop)
 SEED=${SEED:-0}
 CPU_DATA=${CPU_DATA:-data/synth10}  # the CPU fallback's 10-minute set
-SHORT_DATA=${SHORT_DATA:-data/synth2h}  # the shipped model's 2-hour set
+SHORT_DATA=${SHORT_DATA:-data/synth2h}  # stage 1's 2-hour set
+POLARITY_DATA=${POLARITY_DATA:-data/synth2h5}  # stage 2's 2.5-hour set
+STAGE1=${STAGE1:-runs/stage1/final}  # stage 1's export (see "stage1")
 STEPS=${STEPS:-90000}            # ELGAR: 90k steps at batch 64
 BATCH=${BATCH:-64}               # global batch, split over the GPUs (must divide by NGPU)
 NGPU=${NGPU:-$( (nvidia-smi -L 2>/dev/null || true) | wc -l)}
@@ -47,11 +51,12 @@ train() {  # train RUN CONFIG ABLATION
         --log-every 50 --seed "$SEED" --num-workers "$WORKERS" --device "$DEVICE" $STOP $LIMIT
 }
 
-short_train() {  # ABLATION OUT STEPS: compact (width 192), batch 64, on one GPU
-    "$BIN/python" -m elgar_phys.train --data "$SHORT_DATA" --out "$2" \
-        --config compact --ablation "$1" --batch-size 64 --steps "$3" --lr 4e-4 \
+short_train() {  # ABLATION OUT STEPS [ARGS]: compact (width 192), batch 64, on one GPU
+    "$BIN/python" -m elgar_phys.train --data "${TRAIN_DATA:-$SHORT_DATA}" --out "$2" \
+        --config compact --ablation "$1" --batch-size 64 --steps "$3" --lr "${LR:-4e-4}" \
         --warmup-steps 300 --ema-decay 0.999 --checkpoint-every 500 --keep-checkpoints 2 \
-        --val-every 1000000 --log-every 25 --num-workers 4 --device "$DEVICE" --seed 0 $LIMIT
+        --val-every 1000000 --log-every 25 --num-workers 4 --device "$DEVICE" --seed 0 \
+        "${@:4}" $STOP $LIMIT
 }
 
 case "${1:-}" in
@@ -67,11 +72,30 @@ case "${1:-}" in
         done
         wait  # about 8 minutes on one H200
         ;;
-    shipped)
+    stage1)
         # One run alone, 20015 steps: the schedule scripts/gpu/step.sh's probe sized for 900 s
         # of training on one H200 (about 1500-2000 samples/s). It ran as three calls of at most
         # 10 minutes, each resuming from the last checkpoint (TIME_LIMIT=seconds per call).
-        short_train hicl_bicl runs/shipped 20015
+        # It was the shipped model of commit 658ac4b, trained on features version 1 (no
+        # polarity columns), which this code no longer builds sets of; its weights:
+        #   mkdir -p runs/stage1/final && for f in config.json ema.safetensors; do
+        #     git show 658ac4b:elgar_phys/data/default_model/$f > runs/stage1/final/$f; done
+        short_train hicl_bicl runs/stage1 20015
+        ;;
+    polarity-data)
+        # 300 clips of 30 s with the bow-following polarity in both voices; 397 s on one H200.
+        "$BIN/elgar-phys" synth --out "$POLARITY_DATA" --hours 2.5 --seed 3 --device cuda \
+            --jobs 15 --batch-frames 72000 --clip-seconds 30
+        ;;
+    shipped)
+        # Stage 1's weights with two zero input columns for the polarity (train --init-from),
+        # AdamW at 3e-4 on an 18000-step cosine schedule, ended at step 2670 (the machine was
+        # taken back after the first 10-minute call), exported from that checkpoint.
+        TRAIN_DATA=$POLARITY_DATA LR=3e-4 STOP="--stop-at 2670" \
+            short_train hicl_bicl runs/shipped 18000 --init-from "$STAGE1"
+        rm -rf elgar_phys/data/default_model
+        "$BIN/python" -m elgar_phys.checkpoint export runs/shipped/checkpoints/step_0002670 \
+            elgar_phys/data/default_model
         ;;
     data)
         "$BIN/elgar-phys" synth --out "$DATA" --hours "$HOURS" --seed "$SEED" --device cuda \

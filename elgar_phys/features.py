@@ -107,9 +107,8 @@ class FeatureSpec:
 
     @classmethod
     def from_dict(cls, d: dict) -> FeatureSpec:
-        if int(d.get("version", FEATURE_VERSION)) > FEATURE_VERSION:
-            raise FeatureError(f"feature spec version {d['version']} is newer than this tool "
-                               f"({FEATURE_VERSION})")
+        """A checkpoint's or manifest's spec; unknown keys are dropped, and __post_init__
+        refuses versions this code does not compute."""
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in known})
 
@@ -342,16 +341,15 @@ def compute_features(samples: np.ndarray, sr: int, spec: FeatureSpec = FeatureSp
         log_mel = _log_mel(samples, centres, spec, device)
         flux = np.maximum(np.diff(log_mel, axis=0), 0.0).mean(axis=1)
         onset = flux if start > 0 else np.concatenate([[0.0], flux])
+        own = centres[-(stop - start):]  # the block's frames, without the one before it
         out[start:stop, cols["mel"]] = log_mel[-(stop - start):]
-        out[start:stop, cols["chroma"]] = _chroma(samples, centres[-(stop - start):], spec,
-                                                  device)
+        out[start:stop, cols["chroma"]] = _chroma(samples, own, spec, device)
         out[start:stop, cols["onset"]] = onset[:, None]
         f0, conf, voiced = _pitch_block(samples, start, stop, spec, config, margin)
         out[start:stop, cols["pitch"]] = pitch_columns(f0, conf, voiced)
         out[start:stop, cols["contact"]] = contact_columns(f0, voiced)
         if "polarity" in cols:
-            out[start:stop, cols["polarity"]] = polarity_columns(
-                samples, centres[-(stop - start):], spec.n_fft)
+            out[start:stop, cols["polarity"]] = polarity_columns(samples, own, spec.n_fft)
         if progress is not None:
             progress(stop, total)
     return out

@@ -21,13 +21,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from elgar_phys.features import FeatureSpec
 from elgar_phys.motion import MODEL_DIM
 
 
 @dataclass(frozen=True)
 class DenoiserConfig:
     motion_dim: int = MODEL_DIM
-    audio_dim: int = 106  # features.FeatureSpec().dim
+    audio_dim: int = FeatureSpec().dim  # the default features' width
     width: int = 256
     depth: int = 4
     heads: int = 4

@@ -64,7 +64,7 @@ case "${1:-}" in
         # 240 clips of 30 s; 290 s on one H200 with 16 cores, 80 clips per solve (the solve
         # is bound by kernel launches: 14 clips took 45 s, 80 clips 86 s).
         "$BIN/elgar-phys" synth --out "$SHORT_DATA" --hours 2 --seed 0 --device cuda \
-            --jobs 15 --batch-frames 72000 --clip-seconds 30
+            --jobs 15 --batch-frames 72000 --clip-seconds 30 --hover-mm 13
         ;;
     short)
         for ablation in no_icl hicl hicl_bicl; do
@@ -85,7 +85,7 @@ case "${1:-}" in
     polarity-data)
         # 300 clips of 30 s with the bow-following polarity in both voices; 397 s on one H200.
         "$BIN/elgar-phys" synth --out "$POLARITY_DATA" --hours 2.5 --seed 3 --device cuda \
-            --jobs 15 --batch-frames 72000 --clip-seconds 30
+            --jobs 15 --batch-frames 72000 --clip-seconds 30 --hover-mm 13
         ;;
     shipped)
         # Stage 1's weights with two zero input columns for the polarity (train --init-from),

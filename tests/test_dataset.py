@@ -49,6 +49,24 @@ def test_layout_and_manifest(built):
         assert m.f0 is not None and m.contact_string is not None and m.bow_dir is not None
         assert (built / "clips" / f"{c['name']}.wav").stat().st_size > 2 * 16000 * CLIP_S
     assert not any(p.name.startswith(".tmp-") for p in built.rglob("*"))
+    assert manifest["performer"] == {"hover_m": PerformerConfig().hover_m}
+
+
+def test_a_resume_with_another_finger_hover_is_refused(built, tmp_path):
+    from elgar_phys.errors import UsageError
+    from elgar_phys.synth.dataset import LEGACY_HOVER_M
+
+    other = tmp_path / "ds"
+    other.mkdir()
+    manifest = json.loads((built / "manifest.json").read_text())
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(UsageError, match="hover of 20 mm, this build's is 13 mm"):
+        build_dataset(other, replace(CFG, performer=replace(CFG.performer, hover_m=0.013)))
+    del manifest["performer"]  # a set from before the field: played with the legacy hover
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(UsageError, match="hover of 13 mm, this build's is 20 mm"):
+        build_dataset(other, CFG)
+    assert LEGACY_HOVER_M == 0.013 and not (other / "clips").exists()
 
 
 def test_parallel_build_is_identical_and_resumes(built, tmp_path):
@@ -146,6 +164,8 @@ def test_cli_rejects_bad_input(capsys):
     assert main(["synth", "--hours", "1"]) == 2
     assert "--out" in capsys.readouterr().err
     assert main(["synth", "--out", os.devnull, "--hours", "-1"]) == 2
+    assert main(["synth", "--out", os.devnull, "--hover-mm", "8"]) == 2
+    assert "--hover-mm must be in [12, 60]" in capsys.readouterr().err
 
 
 def test_pool_workers_leave_ctrl_c_to_the_build():

@@ -91,6 +91,22 @@ def test_implied_pitch_matches_every_stopped_frame(played):
     assert np.all(np.abs(metrics.cents(played_hz, f0)) <= 50.0)
 
 
+def test_higher_fingers_hover_well_clear_of_the_touch_band(played):
+    """The fingers on the bridge side of the playing one keep their hover over every string:
+    a margin over the check's 8-mm touch band that a model of this data can miss by without
+    sounding a semitone sharp."""
+    targets, _, fk = played
+    g, cfg = default_cello(), PerformerConfig()
+    tips = fk.fingertips[:, LEFT_TIPS].numpy()
+    dist = metrics.point_segment_distance(tips[:, :, None], g.nut, g.bridge)  # (T, 4, 4)
+    higher = np.arange(4)[None, :] >= targets.finger[:, None]  # finger k + 1 above the playing
+    higher &= targets.stopped[:, None]
+    assert higher.sum() >= 30
+    clearance = dist.min(axis=2)[higher]
+    assert clearance.min() > cfg.hover_min_m - 0.0015, clearance.min()
+    assert np.median(clearance) > cfg.hover_m - 0.0015, np.median(clearance)
+
+
 def test_bow_on_the_string_clear_of_its_neighbours(played):
     targets, result, fk = played
     g = default_cello()

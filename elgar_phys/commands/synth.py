@@ -27,6 +27,9 @@ def register(subparsers) -> None:
                    help="IK iterations per solve (default: the performer's)")
     p.add_argument("--batch-frames", type=int, default=30000,
                    help="frames solved together on the device (default 30000)")
+    p.add_argument("--hover-mm", type=float, default=None,
+                   help="height of the higher fingers over the string (default: the "
+                        "performer's, 20; the sets of the shipped model: 13)")
     p.add_argument("--sdf", choices=("auto", "warp", "grid"), default="auto",
                    help="cello distances: exact warp queries or the cached grid SDF")
     p.add_argument("--cache", type=Path, default=None,
@@ -72,6 +75,11 @@ def cmd_synth(args: argparse.Namespace) -> int:
         if args.iterations < 1:
             raise UsageError("--iterations must be >= 1")
         performer = replace(performer, iterations=args.iterations)
+    if args.hover_mm is not None:
+        # The solve keeps tips hover_slack_m below it, and the check counts 8 mm as touching.
+        if not 12.0 <= args.hover_mm <= 60.0:
+            raise UsageError("--hover-mm must be in [12, 60]")
+        performer = replace(performer, hover_m=args.hover_mm / 1e3)
     cfg = BuildConfig(hours=args.hours, seed=args.seed, clip_seconds=args.clip_seconds,
                       jobs=args.jobs, device=args.device, batch_frames=args.batch_frames,
                       performer=performer, progress=not args.no_progress)

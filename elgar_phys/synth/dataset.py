@@ -24,11 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
+from elgar_phys.errors import UsageError
 from elgar_phys.features import FeatureSpec
 from elgar_phys.synth.performer import PerformerConfig, PlayingTargets
 
 DATASET_FORMAT = "elgar-phys-dataset"
 DATASET_VERSION = 1
+# The performer's finger hover (PerformerConfig.hover_m) of sets whose manifest predates the field.
+LEGACY_HOVER_M = 0.013
 SPLITS = ("train", "val", "test")
 
 
@@ -179,6 +182,7 @@ def build_dataset(out: str | Path, cfg: BuildConfig = BuildConfig()) -> Path:
     from tqdm import tqdm
 
     out = Path(out)
+    _refuse_mixed_performers(out, cfg.performer)
     for sub in ("clips", "features"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     performer = replace(cfg.performer, device=cfg.device, fps=cfg.fps)
@@ -216,6 +220,18 @@ def build_dataset(out: str | Path, cfg: BuildConfig = BuildConfig()) -> Path:
     return write_manifest(out, cfg)
 
 
+def _refuse_mixed_performers(out: Path, performer: PerformerConfig) -> None:
+    """A resumed build must play its remaining clips as the finished ones were played."""
+    path = out / "manifest.json"
+    if not path.exists():
+        return
+    recorded = json.loads(path.read_text()).get("performer", {}).get("hover_m", LEGACY_HOVER_M)
+    if abs(recorded - performer.hover_m) > 1e-9:
+        raise UsageError(f"{out}: its clips were played with a finger hover of "
+                         f"{recorded * 1e3:g} mm, this build's is {performer.hover_m * 1e3:g} mm "
+                         "(--hover-mm)")
+
+
 def write_manifest(out: Path, cfg: BuildConfig) -> Path:
     """manifest.json over every finished clip of the build, and stats.npz of its train split."""
     clips = []
@@ -229,7 +245,7 @@ def write_manifest(out: Path, cfg: BuildConfig) -> Path:
     manifest = {"format": DATASET_FORMAT, "version": DATASET_VERSION, "seed": cfg.seed,
                 "fps": cfg.fps, "sample_rate": cfg.sample_rate,
                 "clip_seconds": cfg.clip_seconds, "feature_spec": cfg.features.to_dict(),
-                "clips": clips}
+                "performer": {"hover_m": cfg.performer.hover_m}, "clips": clips}
     write_stats(out, [c["name"] for c in clips if c["split"] == "train"] or
                 [c["name"] for c in clips])
     path = out / "manifest.json"

@@ -229,8 +229,11 @@ class PerformerConfig:
     # fingers left down behind it.
     fingertip_pad_m: float = 0.0005
     rest_lower_fingers: bool = True
-    hover_m: float = 0.013  # higher fingers above the string
-    hover_min_m: float = 0.0095  # ... never closer: 8 mm counts as touching
+    # Higher fingers above the string. The check counts a tip within 8 mm as touching, and a
+    # model trained on 13-mm hovers let a bridge-side finger sink under that in a third of its
+    # stopped frames, which made 82-85 % of its implied-pitch misses (a semitone sharp).
+    hover_m: float = 0.020
+    hover_slack_m: float = 0.0035  # ... never closer than hover_m minus this
     thumb_pad_m: float = 0.004  # thumb tip behind the neck's back
     thumb_behind_m: float = 0.012  # thumb tip and joints at least this far behind the strings
     finger_steep_deg: float = 50.0  # playing distal phalanx within this of the string normal
@@ -254,6 +257,10 @@ class PerformerConfig:
     # installed and the device is the CPU, else the grid).
     sdf: str = "auto"
     progress: bool = False
+
+    @property
+    def hover_min_m(self) -> float:
+        return self.hover_m - self.hover_slack_m
 
 
 # ---- geometry of the targets -----------------------------------------------------------------

@@ -5,7 +5,8 @@
 # Env: END, SYNTH_END, TRAIN_S (training seconds planned over all calls), ABL, BATCH, STEPS (skip the
 # probe), BENCH=1 (BENCH_ARGS, e.g. --warm), BATCH_FRAMES, PROBE_S,
 # GPU_TESTS=1 (GPU_TEST_FILES), INIT=CHECKPOINT (a new run starts from its weights, e.g.
-# elgar_phys/data/default_model), SEED (the synthetic set's seed), LR.
+# elgar_phys/data/default_model), SEED (the synthetic set's seed), LR, HOVER_MM (the
+# performer's finger hover; 13 for the sets of the shipped model).
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
@@ -23,10 +24,10 @@ left=$(( ${SYNTH_END:-$((END - 60))} - $(elapsed) ))
 if [ $left -gt 20 ]; then
   timeout -s INT -k 20 $left python3 -m elgar_phys.cli synth --out $DATA --hours $HOURS --seed ${SEED:-0} \
       --device $DEVICE --jobs ${JOBS:-15} --batch-frames ${BATCH_FRAMES:-12000} \
-      --clip-seconds ${CLIP_S:-30} ${ITER:+--iterations $ITER} --no-progress >> $W/synth.log 2>&1
+      --clip-seconds ${CLIP_S:-30} ${ITER:+--iterations $ITER} ${HOVER_MM:+--hover-mm $HOVER_MM} --no-progress >> $W/synth.log 2>&1
   rc=$?; echo "synth rc=$rc at $(elapsed)s"; tail -2 $W/synth.log
   if [ $rc != 0 ] && [ "${PARTIAL_OK:-0}" = 1 ]; then  # train on the clips finished so far
-    python3 -c "from elgar_phys.synth.dataset import BuildConfig, write_manifest as w; from pathlib import Path; print(w(Path('$DATA'), BuildConfig(hours=$HOURS, seed=${SEED:-0}, clip_seconds=${CLIP_S:-30})))"
+    python3 -c "from elgar_phys.synth.dataset import BuildConfig, PerformerConfig as P, write_manifest as w; from pathlib import Path; h=float('${HOVER_MM:-0}') / 1e3 or P().hover_m; print(w(Path('$DATA'), BuildConfig(hours=$HOURS, seed=${SEED:-0}, clip_seconds=${CLIP_S:-30}, performer=P(hover_m=h))))"
   fi
 fi
 echo "clips: $(ls $DATA/clips/*.npz 2>/dev/null | wc -l)"

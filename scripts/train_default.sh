@@ -5,9 +5,11 @@
 #   scripts/train_default.sh short       # Table 1: the three loss sets, 4000 steps, side by side
 #                                        # on one GPU -> runs/short_{no_icl,hicl,hicl_bicl}
 #   scripts/train_default.sh stage1      # HICL + BICL, 20015 steps on it -> runs/stage1
-#   scripts/train_default.sh polarity-data  # the 2.5-h set of stage 2 (seed 3)
-#   scripts/train_default.sh shipped     # stage 2, the shipped model: 2670 steps on the polarity
-#                                        # set from stage 1's weights, exported into the package
+#   scripts/train_default.sh polarity-data  # the 2.5-h set of stages 2 and 3 (seed 3)
+#   scripts/train_default.sh stage2      # 2670 steps on the polarity set from stage 1's weights
+#   scripts/train_default.sh shipped     # stage 3, the shipped model: a 12000-step schedule on
+#                                        # the polarity set from stage 2's weights, exported into
+#                                        # the package
 #   scripts/train_default.sh data        # synthetic dataset into $DATA (GPU performer)
 #   scripts/train_default.sh default     # compact on the full schedule (90k steps) -> runs/default
 #   scripts/train_default.sh export      # runs/$RUN/final (RUN=default) -> elgar_phys/data/default_model
@@ -30,6 +32,7 @@ CPU_DATA=${CPU_DATA:-data/synth10}  # the CPU fallback's 10-minute set
 SHORT_DATA=${SHORT_DATA:-data/synth2h}  # stage 1's 2-hour set
 POLARITY_DATA=${POLARITY_DATA:-data/synth2h5}  # stage 2's 2.5-hour set
 STAGE1=${STAGE1:-runs/stage1/final}  # stage 1's export (see "stage1")
+STAGE2=${STAGE2:-runs/stage2/final}  # stage 2's export (see "stage2")
 STEPS=${STEPS:-90000}            # ELGAR: 90k steps at batch 64
 BATCH=${BATCH:-64}               # global batch, split over the GPUs (must divide by NGPU)
 NGPU=${NGPU:-$( (nvidia-smi -L 2>/dev/null || true) | wc -l)}
@@ -83,18 +86,29 @@ case "${1:-}" in
         short_train hicl_bicl runs/stage1 20015
         ;;
     polarity-data)
-        # 300 clips of 30 s with the bow-following polarity in both voices; 397 s on one H200.
+        # 300 clips of 30 s with the bow-following polarity in both voices; 397 s on one H200,
+        # about 560 s on one H100 (stage 3's copy, built there again: the same manifest).
         "$BIN/elgar-phys" synth --out "$POLARITY_DATA" --hours 2.5 --seed 3 --device cuda \
             --jobs 15 --batch-frames 72000 --clip-seconds 30 --hover-mm 13
         ;;
-    shipped)
+    stage2)
         # Stage 1's weights with two zero input columns for the polarity (train --init-from),
         # AdamW at 3e-4 on an 18000-step cosine schedule, ended at step 2670 (the machine was
-        # taken back after the first 10-minute call), exported from that checkpoint.
+        # taken back after the first 10-minute call), exported from that checkpoint. It was
+        # the shipped model of commit 0adc42f.
         TRAIN_DATA=$POLARITY_DATA LR=3e-4 STOP="--stop-at 2670" \
-            short_train hicl_bicl runs/shipped 18000 --init-from "$STAGE1"
+            short_train hicl_bicl runs/stage2 18000 --init-from "$STAGE1"
+        "$BIN/python" -m elgar_phys.checkpoint export runs/stage2/checkpoints/step_0002670 \
+            "$STAGE2"
+        ;;
+    shipped)
+        # Stage 2's weights, AdamW at 3e-4 with 300 warmup steps on a 12000-step cosine to
+        # 3e-5, on one H100: 5170 steps in the rest of the call that finished the set, the
+        # other 6830 in the next call, resumed from the last checkpoint (about 17 steps/s).
+        TRAIN_DATA=$POLARITY_DATA LR=3e-4 \
+            short_train hicl_bicl runs/shipped 12000 --init-from "$STAGE2"
         rm -rf elgar_phys/data/default_model
-        "$BIN/python" -m elgar_phys.checkpoint export runs/shipped/checkpoints/step_0002670 \
+        "$BIN/python" -m elgar_phys.checkpoint export runs/shipped/checkpoints/step_0012000 \
             elgar_phys/data/default_model
         ;;
     data)

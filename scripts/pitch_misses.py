@@ -1,0 +1,164 @@
+"""Why a model's samples miss the implied pitch, on a dataset's held-out pieces.
+
+    .venv/bin/python scripts/pitch_misses.py --data DIR [--split all] [--seed 0] \
+        [--model NAME=CHECKPOINT ...] [--samples FOLDER]
+
+Each clip is generated as `scripts/model_table.py` generates it (plain, DDIM 50, w 2) and every
+voiced frame whose implied pitch is more than 50 cents off the clip's f0 gets one cause:
+
+- no finger touches any string (the bow's open string sounds instead);
+- the fingers touch another string than the one the audio's contact says;
+- right string, and a finger at the right stop touches it, but another finger nearer the bridge
+  touches it too and sets a higher pitch (`implied_pitch`: the stop nearest the bridge counts);
+- right string, the finger at the right stop is lifted (beyond the 8-mm touch distance) while
+  another finger touches;
+- right string, no finger anywhere near the right stop.
+
+Also printed, for the references and for each model's samples: how far over the stopped string
+the fingers on the bridge side of the playing one are (the references' playing finger), and the
+share of those within the touch distance. --samples keeps the generated motions there, and a
+later run reads them instead of generating again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+CAUSES = ("no finger down", "another string", "a bridge-side finger down too",
+          "the right finger lifted", "no finger near the stop")
+
+
+def miss_causes(tips: np.ndarray, series: dict[str, np.ndarray], voiced: np.ndarray, geom,
+                touch_m: float) -> np.ndarray:
+    """(T,) cause index (`CAUSES`) of each voiced frame the check counts as off pitch, else -1.
+    `series`: the check's per-frame series of the motion (implied pitch, f0, strings)."""
+    from elgar_phys import metrics
+
+    f0, stop_string = series["f0_hz"], series["stop_string"]
+    t = np.arange(len(f0))
+    off = np.abs(np.nan_to_num(metrics.cents(series["implied_pitch_hz"], f0), nan=np.inf)) > 50
+    missed = voiced & (f0 > 0) & off
+    string = np.maximum(stop_string, 0)
+    p = tips[:, :, None]
+    dist = metrics.point_segment_distance(p, geom.bridge, geom.nut)[t, :, string]
+    frac = np.clip(metrics.point_segment_param(p, geom.bridge, geom.nut), 1e-3, 1.0)[t, :, string]
+    finger_cents = metrics.cents(geom.open_pitch_hz[string][:, None] / frac, f0[:, None])
+    right = np.abs(np.nan_to_num(finger_cents, nan=np.inf)) <= 50.0  # (T, F): at the right stop
+    touch = dist <= touch_m
+    cause = np.full(len(f0), -1)
+    cause[missed] = 4
+    cause[missed & right.any(1) & ~(right & touch).any(1)] = 3
+    cause[missed & (right & touch).any(1)] = 2
+    cause[missed & (stop_string >= 0) & (stop_string != series["target_string"])] = 1
+    cause[missed & (stop_string < 0)] = 0
+    return cause
+
+
+def bridge_side_heights(tips: np.ndarray, ref_tips: np.ndarray, geom, touch_m: float
+                        ) -> np.ndarray:
+    """Distance (m) of each stopped frame's nearest bridge-side finger to the reference's
+    stopped string, the playing finger being the reference's (nearest the bridge of those
+    touching)."""
+    from elgar_phys import metrics
+
+    _, ref_string = metrics.implied_pitch(ref_tips, geom.nut, geom.bridge, geom.open_pitch_hz,
+                                          touch_m)
+    frames = np.nonzero(ref_string >= 0)[0]
+    s = ref_string[frames]
+
+    def on_string(points):
+        p = points[frames][:, :, None]
+        dist = metrics.point_segment_distance(p, geom.bridge, geom.nut)
+        frac = metrics.point_segment_param(p, geom.bridge, geom.nut)
+        rows = np.arange(len(frames))
+        return dist[rows, :, s], frac[rows, :, s]
+
+    ref_dist, ref_frac = on_string(ref_tips)
+    playing = np.where(ref_dist <= touch_m, ref_frac, np.inf).argmin(1)
+    dist, frac = on_string(tips)
+    fingers = np.arange(tips.shape[1])[None, :]
+    bridge_side = (ref_frac < ref_frac[np.arange(len(frames)), playing][:, None]) \
+        & (fingers != playing[:, None])
+    heights = np.where(bridge_side, dist, np.inf).min(1)
+    return heights[np.isfinite(heights)]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, required=True)
+    parser.add_argument("--split", default="all")
+    parser.add_argument("--model", action="append", default=None, metavar="NAME=CHECKPOINT")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--samples", type=Path, default=None,
+                        help="keep (and reuse) the generated motions in this folder")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+
+    from elgar_phys.cello import default_cello
+    from elgar_phys.check import CheckConfig, check_motion, chunked_positions
+    from elgar_phys.checkpoint import load_checkpoint
+    from elgar_phys.features import FeatureSpec
+    from elgar_phys.generate import default_model_dir, generate
+    from elgar_phys.motion import load_motion, save_motion
+    from elgar_phys.targets import targets_from_audio
+
+    geom, touch_m = default_cello(), CheckConfig().touch_threshold_m
+    manifest = json.loads((args.data / "manifest.json").read_text())
+    names = [c["name"] for c in manifest["clips"] if args.split in ("all", c["split"])]
+    refs = {n: load_motion(args.data / "clips" / f"{n}.npz") for n in names}
+    ref_tips = {n: chunked_positions(m).left_fingertips for n, m in refs.items()}
+    heights = np.concatenate([bridge_side_heights(t, t, geom, touch_m)
+                              for t in ref_tips.values()])
+    print(f"references: bridge-side fingers over the stopped string, p5/p25/p50 "
+          f"{np.percentile(heights * 1e3, [5, 25, 50]).round(1)} mm, "
+          f"{np.mean(heights <= touch_m):.1%} within {touch_m * 1e3:g} mm")
+    for spec in args.model or [f"shipped={default_model_dir()}"]:
+        label, _, path = spec.rpartition("=")
+        model = load_checkpoint(path, "cpu")
+        columns = model.feature_spec.dim if model.feature_spec.leads(
+            FeatureSpec.from_dict(manifest["feature_spec"])) else None
+        counts, voiced_total, heights = np.zeros(len(CAUSES), int), 0, []
+        for name in names:
+            kept = args.samples / f"{label}_{name}_seed{args.seed}.npz" if args.samples else None
+            if kept is not None and kept.exists():
+                motion = load_motion(kept)
+            else:
+                features = np.load(args.data / "features" / f"{name}.npy")[:, :columns]
+                motion = generate(features=features.astype(np.float32), checkpoint=model,
+                                  seed=args.seed, device="cpu")
+                if kept is not None:
+                    kept.parent.mkdir(parents=True, exist_ok=True)
+                    save_motion(motion, kept)
+            targets = targets_from_audio(args.data / "clips" / f"{name}.wav", motion.num_frames,
+                                         motion.fps)
+            series = check_motion(motion, targets, config=CheckConfig(with_mujoco=False),
+                                  name=name).series
+            tips = chunked_positions(motion).left_fingertips
+            n = min(len(tips), targets.num_frames)
+            voiced = np.zeros(len(tips), dtype=bool)
+            voiced[:n] = targets.voiced[:n]
+            voiced &= series["f0_hz"] > 0
+            cause = miss_causes(tips, series, voiced, geom, touch_m)
+            counts += np.bincount(cause[cause >= 0], minlength=len(CAUSES))
+            voiced_total += int(voiced.sum())
+            m = min(len(tips), len(ref_tips[name]))
+            heights.append(bridge_side_heights(tips[:m], ref_tips[name][:m], geom, touch_m))
+        missed = counts.sum()
+        print(f"\n{label or path}: {missed} of {voiced_total} voiced frames missed "
+              f"({1 - missed / max(voiced_total, 1):.1%} implied pitch), seed {args.seed}")
+        for c, k in zip(CAUSES, counts, strict=True):
+            print(f"  {c:32s} {k:5d}  {k / max(missed, 1):6.1%} of the misses")
+        h = np.concatenate(heights)
+        print(f"  bridge-side fingers over the stopped string, p5/p25/p50 "
+              f"{np.percentile(h * 1e3, [5, 25, 50]).round(1)} mm, "
+              f"{np.mean(h <= touch_m):.1%} within {touch_m * 1e3:g} mm")
+
+
+if __name__ == "__main__":
+    main()

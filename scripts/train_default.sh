@@ -18,6 +18,11 @@
 #   scripts/train_default.sh cpu-data    # the 10-minute set of the CPU fallback (seed 1)
 #   scripts/train_default.sh cpu         # the CPU fallback (the model shipped before) -> runs/cpu
 #
+# The sets of the shipped model (short-data, polarity-data) were built by commit 44f5970: since
+# then the plan moves the left hand through rests over 0.2 s rather than in one frame, and the
+# performer's default finger hover is 20 mm (their lines pin 13). To rebuild them exactly, run
+# those lines from a checkout of 44f5970.
+#
 # Every training command resumes exactly from its run folder's latest checkpoint when run
 # again, so a run can be split over several sessions: STOP_AT=<step> or TIME_LIMIT=<seconds>
 # ends a session with a checkpoint (so does SIGTERM), then run the same line again.

@@ -46,6 +46,31 @@ def test_every_sounding_frame_plays_the_score_pitch(plans):
         assert pp.shift.sum() < 0.2 * len(pp.shift)
 
 
+def test_the_hand_travels_through_a_rest_instead_of_jumping(plans):
+    """Between two stopped notes across a rest the hand's place (the index finger's semitone,
+    as the performer places the hand) moves a few semitones a frame at most: the scores' rests
+    follow high A-string notes and precede first-position ones, 15-20 semitones apart."""
+    longest = 0.0
+    for pp in plans:
+        t = pp.targets
+        place = -12.0 * np.log2(t.stop_fraction) - (t.finger - 1)
+        stopped = t.stop_string >= 0
+        both = stopped[1:] & stopped[:-1]
+        in_rest = (pp.note_index[1:] < 0) | (pp.note_index[:-1] < 0)
+        steps = np.abs(np.diff(place))[both & in_rest]
+        assert steps.max(initial=0.0) <= 3.0
+        # Where the rest leaves the time, the travel ends on the next note's place before the
+        # note starts.
+        travel = int(round(PlanConfig().rest_travel_s * FPS))
+        for k in range(1, len(pp.notes)):
+            a, b = pp.notes[k - 1], pp.notes[k]
+            free = int((~pp.controls.damped[a.end_frame:b.start_frame]).sum())
+            if free > travel and a.finger > 0 and b.finger > 0:
+                longest = max(longest, abs(place[b.start_frame] - place[a.end_frame - 1]))
+                assert place[b.start_frame - 1] == pytest.approx(place[b.start_frame])
+    assert longest >= 8.0  # the scores do ask for long moves across rests
+
+
 def test_shifts_slide_two_or_three_frames_between_the_notes(plans):
     for pp in plans:
         runs = np.flatnonzero(np.diff(np.r_[0, pp.shift.astype(int), 0]))
@@ -185,7 +210,10 @@ def test_rests_lift_the_bow_and_prepare_the_next_finger():
     assert np.all(pp.targets.bow_string[rest] == -1)
     assert np.all(pp.controls.f0_hz[rest] == 0) and np.all(pp.controls.bow_speed[rest] == 0)
     assert np.all(pp.controls.loudness[rest] == 0)
-    assert np.all(pp.targets.stop_string[rest] == pp.notes[1].string)
+    # The hand reaches the next note's place once it has travelled there, and waits.
+    placed = slice(rest.start + int(round(PlanConfig().rest_travel_s * FPS)), rest.stop)
+    assert np.all(pp.targets.stop_string[placed] == pp.notes[1].string)
+    assert np.all(pp.targets.stop_fraction[placed] == pp.notes[1].stop_fraction)
     assert np.all(pp.targets.finger[rest] == pp.notes[1].finger)
     # The lifted bow travels from the end of one stroke to the start of the next.
     pos = pp.targets.bow_position

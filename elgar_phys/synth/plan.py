@@ -44,6 +44,10 @@ class PlanConfig:
     # (at most half the rest) before the bow lifts; the finger stays down meanwhile. A lifted
     # bow would let the string ring on for a third of a second, heard but no longer played.
     damp_s: float = 0.2
+    # After the damping the lifted hand travels to the next note's place in this long (a fast
+    # shift's time), rather than in one frame: a hand that leaves a high A-string note for
+    # first position would otherwise cross 15-20 cm between two frames.
+    rest_travel_s: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -146,6 +150,8 @@ def plan_performance(score: Score, fps: float = 30.0, config: PlanConfig | None 
     _prepare(fingered, edges, stop_string, fraction, finger, cfg.prepare_on_open_strings)
     damped = _damp_before_rests(fingered, bowed, edges, int(round(cfg.damp_s * fps)),
                                 stop_string, fraction, finger, bow_string, position, sounding)
+    _travel_through_rests(note_index, damped, stop_string, fraction, finger,
+                          max(1, int(round(cfg.rest_travel_s * fps))))
     bowed_frames = bow_string >= 0
     idx = np.flatnonzero(bowed_frames)
     frames = np.arange(T)
@@ -241,6 +247,28 @@ def _damp_before_rests(fingered: list[FingeredNote], bowed: list[BowedNote], edg
             stop_string[sl], fraction[sl], finger[sl] = -1, 1.0, 0
         damped[sl] = True
     return damped
+
+
+def _travel_through_rests(note_index: np.ndarray, damped: np.ndarray, stop_string: np.ndarray,
+                          fraction: np.ndarray, finger: np.ndarray, frames: int) -> None:
+    """Where a rest lies between two stopped notes, move the hand from the one to the other
+    over the first `frames` frames after the damping. The hand's place is the performer's (the
+    index finger `finger - 1` semitones below the stop), blended linearly; the next note's
+    finger marks it from the start, on the old string for the first half."""
+    free = (note_index < 0) & ~damped
+    edges = np.flatnonzero(np.diff(np.r_[0, free.astype(np.int8), 0]))
+    place = -12.0 * np.log2(fraction) - (finger - 1)  # the index finger's semitone
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        if a == 0 or b >= len(free) or stop_string[a - 1] < 0 or stop_string[b] < 0:
+            continue  # no stopped note on one side: nothing to travel between
+        start, end, new_finger = place[a - 1], place[b], finger[b]
+        n = min(frames, b - a)
+        w = np.arange(1, n + 1) / (n + 1)
+        semis = start + w * (end - start) + (new_finger - 1)
+        sl = slice(a, a + n)
+        fraction[sl] = np.clip(2.0 ** (-semis / 12.0), 1e-3, 1.0 - 1e-6)
+        finger[sl] = new_finger
+        stop_string[sl] = np.where(w < 0.5, stop_string[a - 1], stop_string[b])
 
 
 def _smooth(x: np.ndarray, width: int) -> np.ndarray:

@@ -67,6 +67,14 @@ def test_a_resume_with_another_finger_hover_is_refused(built, tmp_path):
     with pytest.raises(UsageError, match="hover of 13 mm, this build's is 20 mm"):
         build_dataset(other, CFG)
     assert LEGACY_HOVER_M == 0.013 and not (other / "clips").exists()
+    # A first build stopped before its manifest: build.json, written at its start, holds it.
+    stopped = tmp_path / "stopped"
+    build_dataset(stopped, replace(CFG, hours=CLIP_S / 3600))
+    (stopped / "manifest.json").unlink()
+    assert json.loads((stopped / "build.json").read_text()) == {
+        "performer": {"hover_m": PerformerConfig().hover_m}}
+    with pytest.raises(UsageError, match="hover of 20 mm, this build's is 13 mm"):
+        build_dataset(stopped, replace(CFG, performer=replace(CFG.performer, hover_m=0.013)))
 
 
 def test_parallel_build_is_identical_and_resumes(built, tmp_path):

@@ -182,7 +182,7 @@ def build_dataset(out: str | Path, cfg: BuildConfig = BuildConfig()) -> Path:
     from tqdm import tqdm
 
     out = Path(out)
-    _refuse_mixed_performers(out, cfg.performer)
+    _pin_performer(out, cfg.performer)
     for sub in ("clips", "features"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     performer = replace(cfg.performer, device=cfg.device, fps=cfg.fps)
@@ -220,12 +220,20 @@ def build_dataset(out: str | Path, cfg: BuildConfig = BuildConfig()) -> Path:
     return write_manifest(out, cfg)
 
 
-def _refuse_mixed_performers(out: Path, performer: PerformerConfig) -> None:
-    """A resumed build must play its remaining clips as the finished ones were played."""
-    path = out / "manifest.json"
-    if not path.exists():
+def _pin_performer(out: Path, performer: PerformerConfig) -> None:
+    """A resumed build must play its remaining clips as the finished ones were played: the
+    first build of a folder records its performer's hover in build.json (a set from before
+    that file has it in its manifest, or is a legacy set), and a later one must match it."""
+    build, manifest = out / "build.json", out / "manifest.json"
+    if build.exists():
+        recorded = json.loads(build.read_text())["performer"]["hover_m"]
+    elif manifest.exists():
+        recorded = json.loads(manifest.read_text()).get("performer", {}).get("hover_m",
+                                                                              LEGACY_HOVER_M)
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        _write_json(build, {"performer": {"hover_m": performer.hover_m}})
         return
-    recorded = json.loads(path.read_text()).get("performer", {}).get("hover_m", LEGACY_HOVER_M)
     if abs(recorded - performer.hover_m) > 1e-9:
         raise UsageError(f"{out}: its clips were played with a finger hover of "
                          f"{recorded * 1e3:g} mm, this build's is {performer.hover_m * 1e3:g} mm "

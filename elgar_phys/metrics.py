@@ -360,7 +360,7 @@ def cents(f: np.ndarray, f_ref: np.ndarray) -> np.ndarray:
     return np.where(ok, 1200.0 * np.log2(ratio), np.nan)
 
 
-def _string_geometry(points: np.ndarray, nut: np.ndarray,
+def string_geometry(points: np.ndarray, nut: np.ndarray,
                      bridge: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distance (m) of points (T, F, 3) to each string and stop fraction, both (T, F, 4).
 
@@ -385,7 +385,7 @@ def implied_pitch(fingertip_points: np.ndarray, nut: np.ndarray, bridge: np.ndar
     finger left down nearer the nut does not change the pitch. Returns pitch_hz (T,) and
     string (T,) int, NaN and −1 where no fingertip touches a string.
     """
-    dist, frac = _string_geometry(fingertip_points, nut, bridge)
+    dist, frac = string_geometry(fingertip_points, nut, bridge)
     touch = dist <= touch_threshold_m
     nearest = np.where(touch, dist, np.inf).min(axis=1)  # (T, 4)
     stop = np.where(touch, frac, np.inf).min(axis=1)  # (T, 4)
@@ -405,7 +405,7 @@ def played_pitch(fingertip_points: np.ndarray, bow_string: np.ndarray, nut: np.n
     The string bow_string (T,) vibrates from the bridge to the fingertip touching it (within
     touch_threshold_m) nearest the bridge, or open when none touches it.
     """
-    dist, frac = _string_geometry(fingertip_points, nut, bridge)
+    dist, frac = string_geometry(fingertip_points, nut, bridge)
     bow_string = np.asarray(bow_string, dtype=int)
     has = bow_string >= 0
     s = np.maximum(bow_string, 0)

@@ -44,9 +44,7 @@ def miss_causes(tips: np.ndarray, series: dict[str, np.ndarray], voiced: np.ndar
     off = np.abs(np.nan_to_num(metrics.cents(series["implied_pitch_hz"], f0), nan=np.inf)) > 50
     missed = voiced & (f0 > 0) & off
     string = np.maximum(stop_string, 0)
-    p = tips[:, :, None]
-    dist = metrics.point_segment_distance(p, geom.bridge, geom.nut)[t, :, string]
-    frac = np.clip(metrics.point_segment_param(p, geom.bridge, geom.nut), 1e-3, 1.0)[t, :, string]
+    dist, frac = (x[t, :, string] for x in metrics.string_geometry(tips, geom.nut, geom.bridge))
     finger_cents = metrics.cents(geom.open_pitch_hz[string][:, None] / frac, f0[:, None])
     right = np.abs(np.nan_to_num(finger_cents, nan=np.inf)) <= 50.0  # (T, F): at the right stop
     touch = dist <= touch_m
@@ -72,10 +70,8 @@ def bridge_side_heights(tips: np.ndarray, ref_tips: np.ndarray, geom, touch_m: f
     s = ref_string[frames]
 
     def on_string(points):
-        p = points[frames][:, :, None]
-        dist = metrics.point_segment_distance(p, geom.bridge, geom.nut)
-        frac = metrics.point_segment_param(p, geom.bridge, geom.nut)
         rows = np.arange(len(frames))
+        dist, frac = metrics.string_geometry(points[frames], geom.nut, geom.bridge)
         return dist[rows, :, s], frac[rows, :, s]
 
     ref_dist, ref_frac = on_string(ref_tips)

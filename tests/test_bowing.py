@@ -10,6 +10,7 @@ from elgar_phys.bow import BowGeometry
 from elgar_phys.cello import cents, default_cello
 from elgar_phys.synth.bowing import DOWN, UP, BowingConfig
 from elgar_phys.synth.fingering import midi_to_hz
+from elgar_phys.synth.performer import hand_place
 from elgar_phys.synth.plan import PlanConfig, PlannedPerformance, plan_performance
 from elgar_phys.synth.score import DYNAMICS, Score, ScoreConfig, ScoreNote, generate_score
 
@@ -53,7 +54,7 @@ def test_the_hand_travels_through_a_rest_instead_of_jumping(plans):
     longest = 0.0
     for pp in plans:
         t = pp.targets
-        place = -12.0 * np.log2(t.stop_fraction) - (t.finger - 1)
+        place = hand_place(t.stop_fraction, t.finger)
         stopped = t.stop_string >= 0
         both = stopped[1:] & stopped[:-1]
         in_rest = (pp.note_index[1:] < 0) | (pp.note_index[:-1] < 0)

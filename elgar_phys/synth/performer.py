@@ -266,6 +266,12 @@ class PerformerConfig:
 # ---- geometry of the targets -----------------------------------------------------------------
 
 
+def hand_place(stop_fraction: np.ndarray, finger: np.ndarray) -> np.ndarray:
+    """Where a closed hand frame stands (a semitone per finger): the index finger's semitone
+    above the open string, `finger - 1` semitones below the stopped note."""
+    return -12.0 * np.log2(stop_fraction) - (np.asarray(finger) - 1)
+
+
 def _fill(values: np.ndarray, valid: np.ndarray, default: float) -> np.ndarray:
     """Hold the last valid value forward, fill the start with the first one (or `default`)."""
     out = np.asarray(values, dtype=np.float64).copy()
@@ -309,8 +315,8 @@ def _left_hand_targets(t: PlayingTargets, geom: CelloGeometry, cfg: PerformerCon
     """
     T = t.num_frames
     stopped = t.stopped
-    semis = np.where(stopped, -12.0 * np.log2(np.where(stopped, t.stop_fraction, 1.0)), 0.0)
-    base = _fill(semis - (t.finger - 1), stopped, cfg.seated.index_semitones)
+    base = _fill(hand_place(np.where(stopped, t.stop_fraction, 1.0), t.finger), stopped,
+                 cfg.seated.index_semitones)
     bowed = t.bow_string[t.bow_string >= 0]
     default_string = float(bowed[0]) if bowed.size else float(cfg.seated.hand_string)
     string = _fill(t.stop_string, stopped, default_string).astype(np.int64)

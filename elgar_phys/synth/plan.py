@@ -22,7 +22,7 @@ from elgar_phys.bow import BowGeometry
 from elgar_phys.cello import CelloGeometry, default_cello
 from elgar_phys.synth.bowing import BowedNote, BowingConfig, BowStroke, plan_bowing
 from elgar_phys.synth.fingering import FingeredNote, FingeringConfig, plan_fingering
-from elgar_phys.synth.performer import PlayingTargets
+from elgar_phys.synth.performer import PlayingTargets, hand_place
 from elgar_phys.synth.score import Score
 from elgar_phys.synth.sound import SoundControls
 
@@ -252,12 +252,12 @@ def _damp_before_rests(fingered: list[FingeredNote], bowed: list[BowedNote], edg
 def _travel_through_rests(note_index: np.ndarray, damped: np.ndarray, stop_string: np.ndarray,
                           fraction: np.ndarray, finger: np.ndarray, frames: int) -> None:
     """Where a rest lies between two stopped notes, move the hand from the one to the other
-    over the first `frames` frames after the damping. The hand's place is the performer's (the
-    index finger `finger - 1` semitones below the stop), blended linearly; the next note's
-    finger marks it from the start, on the old string for the first half."""
+    over the first `frames` frames after the damping. The hand's place (`hand_place`, as the
+    performer stands the hand) is blended linearly; the next note's finger marks it from the
+    start, on the old string for the first half."""
     free = (note_index < 0) & ~damped
     edges = np.flatnonzero(np.diff(np.r_[0, free.astype(np.int8), 0]))
-    place = -12.0 * np.log2(fraction) - (finger - 1)  # the index finger's semitone
+    place = hand_place(fraction, finger)
     for a, b in zip(edges[::2], edges[1::2], strict=True):
         if a == 0 or b >= len(free) or stop_string[a - 1] < 0 or stop_string[b] < 0:
             continue  # no stopped note on one side: nothing to travel between

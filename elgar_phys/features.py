@@ -163,12 +163,18 @@ def _hann(n: int) -> np.ndarray:
 
 
 def frames_at(samples: np.ndarray, centres: np.ndarray, width: int) -> np.ndarray:
-    """(len(centres), width) windows of `samples` centred at the given sample indices, zero
-    outside the signal (no padded copy of the whole signal)."""
-    idx = centres[:, None] + (np.arange(width) - width // 2)[None]
-    inside = (idx >= 0) & (idx < samples.size)
-    return np.where(inside, samples[np.clip(idx, 0, max(samples.size - 1, 0))], 0.0
-                    ).astype(np.float32)
+    """(len(centres), width) float32 windows of `samples` centred at the given sample indices,
+    zero outside the signal. Only the span the windows cover is copied (zero-padded), and each
+    window is one contiguous row of it."""
+    first = np.asarray(centres, dtype=np.int64) - width // 2
+    if first.size == 0:
+        return np.zeros((0, width), np.float32)
+    lo, hi = int(first.min()), int(first.max()) + width
+    span = np.zeros(hi - lo, np.float32)
+    a, b = max(lo, 0), min(hi, samples.size)
+    if b > a:
+        span[a - lo:b - lo] = samples[a:b]
+    return np.lib.stride_tricks.sliding_window_view(span, width)[first - lo]
 
 
 def power_spectrum(samples: np.ndarray, centres: np.ndarray, n_fft: int, device: str = "cpu"):

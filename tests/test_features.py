@@ -15,6 +15,7 @@ from elgar_phys.features import (
     chroma_filterbank,
     compute_features,
     frame_centres,
+    frames_at,
     load_feature_array,
     mel_filterbank,
     mel_to_hz,
@@ -39,6 +40,20 @@ def _tone(freqs: list[float], seconds: float, sr: int = SR, amp: float = 0.4) ->
 def two_notes() -> tuple[np.ndarray, np.ndarray]:
     x = _tone([196.0, 329.63], 2.0)
     return x, compute_features(x, SR)
+
+
+@pytest.mark.parametrize("width", [7, 8, 2048])
+def test_frames_are_the_zero_padded_signal_around_each_centre(width: int) -> None:
+    x = np.random.default_rng(0).standard_normal(3000).astype(np.float32)
+    centres = np.array([0, 1, 1500, 2999, 2999, -5000, 9000, 40])  # unsorted, and outside
+    padded = np.concatenate([np.zeros(width + 9000, np.float32), x,
+                             np.zeros(width + 9000, np.float32)])
+    start = centres - width // 2 + width + 9000
+    expected = np.stack([padded[s:s + width] for s in start])
+    got = frames_at(x, centres, width)
+    assert got.dtype == np.float32 and got.flags.writeable
+    np.testing.assert_array_equal(got, expected)
+    assert frames_at(x, centres[:0], width).shape == (0, width)
 
 
 def test_mel_filterbank_sanity() -> None:

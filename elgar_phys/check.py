@@ -166,6 +166,24 @@ def _nanmean(x: np.ndarray) -> float:
     return float(x.mean()) if x.size else float("nan")
 
 
+def contact_strings(left_fingertips: np.ndarray, targets: PlayingTargets,
+                    config: CheckConfig | None = None
+                    ) -> tuple[np.ndarray, metrics.FCDResult, np.ndarray]:
+    """The string each frame of (T, F, 3) fingertips is measured against: (string or -1, the
+    FCD it comes from, open-string frames).
+
+    A pitch an open string sounds needs no finger (ELGAR measures the note-playing finger), so
+    those frames leave FCD and take that open string; the others take FCD's choice, the
+    candidate stop nearest the fingertips.
+    """
+    config = config or CheckConfig()
+    cand, mask, frac = targets.candidates_on(len(left_fingertips))
+    near_open = mask & (frac >= 2.0 ** (-config.open_string_cents / 1200.0))
+    is_open = near_open.any(axis=1)
+    fcd = metrics.fcd(left_fingertips, cand, mask & ~is_open[:, None])
+    return np.where(is_open, near_open.argmax(axis=1), fcd.chosen_string), fcd, is_open
+
+
 def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
                      geom: CelloGeometry | None = None, config: CheckConfig | None = None,
                      reference: PerformancePositions | None = None
@@ -199,20 +217,13 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
         voiced[:n] = targets.voiced[:n]
         f0 = np.zeros(t)
         f0[:n] = targets.f0_hz[:n]
-        cand, mask, frac = targets.candidates_on(t)
         series["f0_hz"] = f0
         summary["voiced_frames"] = int(voiced.sum())
         summary["pitch_source"] = targets.source
-        # A pitch an open string sounds needs no finger (ELGAR measures the note-playing
-        # finger), so those frames leave FCD; their bow is measured to that open string.
-        near_open = mask & (frac >= 2.0 ** (-config.open_string_cents / 1200.0))
-        open_string = near_open.argmax(axis=1)
-        is_open = near_open.any(axis=1)
-        fcd = metrics.fcd(pos.left_fingertips, cand, mask & ~is_open[:, None])
+        target_string, fcd, is_open = contact_strings(pos.left_fingertips, targets, config)
         summary["fcd_mm"] = fcd.mean_mm
         summary["open_string_frames"] = int(is_open.sum())
         series["fcd_mm"] = fcd.per_frame_mm
-        target_string = np.where(is_open, open_string, fcd.chosen_string)
         series["target_string"] = target_string
         if pos.frog is not None:
             bsd = metrics.bsd(pos.frog, pos.tip, nut, bridge, target_string)

@@ -251,14 +251,13 @@ def with_targets(motion: Motion, f0: np.ndarray, voiced: np.ndarray,
     the memory of one block. `targets`: the PlayingTargets of (f0, voiced) when the caller has
     them already.
     """
-    from elgar_phys.check import CheckConfig, chunked_positions, position_metrics
+    from elgar_phys.check import CheckConfig, chunked_positions, contact_strings
     from elgar_phys.targets import targets_from_f0
 
     if targets is None:
         targets = targets_from_f0(f0, voiced, source="features f0")
     pos = chunked_positions(motion, chunk_frames=block_frames or CheckConfig.chunk_frames)
-    _, series = position_metrics(pos, targets)
-    string = np.where(targets.voiced, series["target_string"], -1)
+    string = np.where(targets.voiced, contact_strings(pos.left_fingertips, targets)[0], -1)
     rows = np.arange(len(string))
     fraction = np.where(string >= 0, targets.fractions[rows, np.maximum(string, 0)], 1.0)
     fraction = np.nan_to_num(fraction, nan=1.0)

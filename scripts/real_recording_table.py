@@ -40,6 +40,7 @@ def main() -> None:
     parser.add_argument("--model", action="append", default=None, metavar="NAME=CHECKPOINT",
                         help="default: the shipped model")
     parser.add_argument("--refine", action="store_true")
+    parser.add_argument("--guidance", type=float, default=2.0, help="CFG weight w")
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -65,7 +66,7 @@ def main() -> None:
         label, _, path = spec.rpartition("=")
         model = load_checkpoint(path, "cpu")
         for refine in (False, True) if args.refine else (False,):
-            motion = generate(wav, checkpoint=model, refine=refine)
+            motion = generate(wav, checkpoint=model, refine=refine, guidance=args.guidance)
             n = min(motion.num_frames, real.num_frames)  # the recording's f0 is computed once
             report = check_motion(motion.slice(0, n), targets_window(targets, 0, n),
                                   reference=real.slice(0, n), config=config)

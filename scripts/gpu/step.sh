@@ -67,7 +67,9 @@ fi
 if [ "${BENCH:-0}" = 1 ]; then
   python3 scripts/bench_generate.py --devices ${BENCH_DEV:-cuda} --lengths ${BENCH_LEN:-10 60 180} \
       --cuda-graphs ${BENCH_GRAPHS:-on off} ${BENCH_ARGS:-} --json $W/bench.json 2>&1 | tail -12
-  python3 scripts/bench_host.py --seconds 10 2>&1 | tail -1  # the host's share, on this host
+  for t in "" 1 4; do  # the host's share, on this host, at its default torch threads and fewer
+    python3 scripts/bench_host.py --seconds 10 ${t:+--threads $t} 2>&1 | tail -1
+  done
 fi
 tar czf $OUT/logs.tgz -C $W $(cd $W; ls -d *.log runs/*/log.jsonl steps bench.json 2>/dev/null)
 echo "end at $(elapsed)s"

@@ -107,22 +107,26 @@ def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str
     gen_config = GenerateConfig(steps=steps, guidance=guidance, device=device,
                                 precision=precision, cuda_graphs=cuda_graphs,
                                 batch_windows=batch_windows)
-    if warm:  # one untimed pass first: a loaded service's steady state, not a cold start
-        sample_motion_vectors(model, features_from_file(wav, model.feature_spec, device=device),
-                              gen_config)
+    def one_pass() -> list[float]:
+        """Clock readings around the features, the sampling and the rest."""
+        clock = [time.perf_counter()]
+        feats = features_from_file(wav, model.feature_spec, device=device)
+        clock.append(time.perf_counter())
+        vectors = sample_motion_vectors(model, feats, gen_config)
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        clock.append(time.perf_counter())
+        motion = from_model_vector(vectors, fps=model.feature_spec.fps)
+        with_targets(motion, *f0_from_features(feats, model.feature_spec))
+        clock.append(time.perf_counter())
+        return clock
+
+    if warm:  # one untimed pass of every stage first: a loaded service's steady state
+        one_pass()
     if device.startswith("cuda"):
         torch.cuda.synchronize()
         torch.cuda.reset_peak_memory_stats()
-    t0 = time.perf_counter()
-    feats = features_from_file(wav, model.feature_spec, device=device)
-    t1 = time.perf_counter()
-    vectors = sample_motion_vectors(model, feats, gen_config)
-    if device.startswith("cuda"):
-        torch.cuda.synchronize()
-    t2 = time.perf_counter()
-    motion = from_model_vector(vectors, fps=model.feature_spec.fps)
-    with_targets(motion, *f0_from_features(feats, model.feature_spec))
-    t3 = time.perf_counter()
+    t0, t1, t2, t3 = one_pass()
     peak_mb = (torch.cuda.max_memory_allocated() / 2**20 if device.startswith("cuda")
                else resident_peak_mb())
     return {"seconds": seconds, "device": device, "model": source, "steps": steps,

@@ -1,7 +1,8 @@
 """Why a model's samples miss the implied pitch, on a dataset's held-out pieces.
 
     .venv/bin/python scripts/pitch_misses.py --data DIR [--split all] [--seed 0] \
-        [--model NAME=CHECKPOINT ...] [--samples FOLDER]
+        [--model NAME=CHECKPOINT ...] [--samples FOLDER] [--overlap FRAMES] \
+        [--guidance W]
 
 Each clip is generated as `scripts/model_table.py` generates it (plain, DDIM 50, w 2) and every
 voiced frame whose implied pitch is more than 50 cents off the clip's f0 gets one cause:
@@ -91,6 +92,9 @@ def main() -> None:
     parser.add_argument("--model", action="append", default=None, metavar="NAME=CHECKPOINT")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--guidance", type=float, default=2.0, help="CFG weight w")
+    parser.add_argument("--overlap", type=int, default=None,
+                        help="frames shared by neighbouring windows (default: the sampler's)")
     parser.add_argument("--samples", type=Path, default=None,
                         help="keep (and reuse) the generated motions in this folder")
     args = parser.parse_args()
@@ -100,7 +104,7 @@ def main() -> None:
     from elgar_phys.check import CheckConfig, check_motion, chunked_positions
     from elgar_phys.checkpoint import load_checkpoint
     from elgar_phys.features import FeatureSpec
-    from elgar_phys.generate import default_model_dir, generate
+    from elgar_phys.generate import OVERLAP_FRAMES, default_model_dir, generate
     from elgar_phys.motion import load_motion, save_motion
     from elgar_phys.targets import targets_from_audio
 
@@ -121,13 +125,17 @@ def main() -> None:
             FeatureSpec.from_dict(manifest["feature_spec"])) else None
         counts, voiced_total, heights = np.zeros(len(CAUSES), int), 0, []
         for name in names:
-            kept = args.samples / f"{label}_{name}_seed{args.seed}.npz" if args.samples else None
+            tag = ("" if args.overlap is None else f"_overlap{args.overlap}") + (
+                "" if args.guidance == 2.0 else f"_w{args.guidance:g}")
+            kept = (args.samples / f"{label}_{name}_seed{args.seed}{tag}.npz" if args.samples
+                    else None)
             if kept is not None and kept.exists():
                 motion = load_motion(kept)
             else:
                 features = np.load(args.data / "features" / f"{name}.npy")[:, :columns]
                 motion = generate(features=features.astype(np.float32), checkpoint=model,
-                                  seed=args.seed, device="cpu")
+                                  seed=args.seed, device="cpu", guidance=args.guidance,
+                                  overlap=OVERLAP_FRAMES if args.overlap is None else args.overlap)
                 if kept is not None:
                     kept.parent.mkdir(parents=True, exist_ok=True)
                     save_motion(motion, kept)
@@ -147,7 +155,8 @@ def main() -> None:
             heights.append(bridge_side_heights(tips[:m], ref_tips[name][:m], geom, touch_m))
         missed = counts.sum()
         print(f"\n{label or path}: {missed} of {voiced_total} voiced frames missed "
-              f"({1 - missed / max(voiced_total, 1):.1%} implied pitch), seed {args.seed}")
+              f"({1 - missed / max(voiced_total, 1):.1%} implied pitch), seed {args.seed}, "
+              f"w {args.guidance:g}")
         for c, k in zip(CAUSES, counts, strict=True):
             print(f"  {c:32s} {k:5d}  {k / max(missed, 1):6.1%} of the misses")
         h = np.concatenate(heights)

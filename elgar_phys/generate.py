@@ -59,7 +59,7 @@ class GenerateConfig:
     # post-hoc projection (elgar_phys.refine; 0: none), checked every `refine_round_steps` from
     # `refine_min_steps` on and stopped once the refinement's thresholds hold
     # (check.Thresholds.refined). With the finger lift in the warm start the shipped model's
-    # demo sample meets them after one round of 20 (scripts/bench_refine.py --generate). A
+    # demo sample meets them after two rounds of 20, the real recording's too. A
     # sample that crosses the neck in a fast shift needs more: held-out pieces whose 80 steps
     # left an elbow 22.7 / 32.1 mm in the cello's body, or a hand 13.1 mm in the fingerboard,
     # came out at 12.0 / 1.2 / 1.0 mm after 160 (14-15 s more on this CPU for 30 s of audio).

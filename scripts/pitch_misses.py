@@ -17,8 +17,11 @@ voiced frame whose implied pitch is more than 50 cents off the clip's f0 gets on
 
 Also printed, for the references and for each model's samples: how far over the stopped string
 the fingers on the bridge side of the playing one are (the references' playing finger), and the
-share of those within the touch distance. --samples keeps the generated motions there, and a
-later run reads them instead of generating again.
+share of those within the touch distance; the share of voiced frames missed by their distance
+to the nearest note change (f0 moving by more than 50 cents, or voicing starting or ending);
+and the implied pitch with the motion moved 1 and 2 frames earlier and later against the
+audio, which says whether the fingers lead or lag the notes. --samples keeps the generated
+motions there, and a later run reads them instead of generating again.
 """
 
 from __future__ import annotations
@@ -56,6 +59,48 @@ def miss_causes(tips: np.ndarray, series: dict[str, np.ndarray], voiced: np.ndar
     cause[missed & (stop_string >= 0) & (stop_string != series["target_string"])] = 1
     cause[missed & (stop_string < 0)] = 0
     return cause
+
+
+NEAR_CHANGE = 7  # frames from a note change; farther ones are counted together
+LAGS = (-2, -1, 0, 1, 2)
+
+
+def frames_to_note_change(f0: np.ndarray) -> np.ndarray:
+    """(T,) frames from each frame to the nearest note change, capped at NEAR_CHANGE."""
+    from elgar_phys import metrics
+
+    step = np.abs(np.nan_to_num(metrics.cents(f0[1:], f0[:-1]), nan=np.inf)) > 50
+    step |= (f0[1:] > 0) != (f0[:-1] > 0)
+    changes = np.nonzero(step)[0] + 1
+    if not len(changes):
+        return np.full(len(f0), NEAR_CHANGE)
+    frames = np.arange(len(f0))
+    nearest = np.abs(frames[:, None] - changes[None]).min(1)
+    return np.minimum(nearest, NEAR_CHANGE)
+
+
+def right_when_moved(implied_hz: np.ndarray, f0: np.ndarray, voiced: np.ndarray
+                     ) -> np.ndarray:
+    """(len(LAGS), 2) frames right and voiced frames with the motion moved by each lag (a
+    positive lag compares frame t + lag of the motion with frame t of the audio)."""
+    from elgar_phys import metrics
+
+    T, out = len(f0), np.zeros((len(LAGS), 2), int)
+    for i, lag in enumerate(LAGS):
+        audio = slice(max(0, -lag), T - max(0, lag))
+        moved = slice(max(0, lag), T + min(0, lag))
+        v = voiced[audio] & (f0[audio] > 0)
+        cents = metrics.cents(implied_hz[moved], f0[audio])
+        out[i] = int((v & (np.abs(np.nan_to_num(cents, nan=np.inf)) <= 50)).sum()), int(v.sum())
+    return out
+
+
+def print_timing(near_missed: np.ndarray, near_voiced: np.ndarray, moved: np.ndarray) -> None:
+    share = near_missed / np.maximum(near_voiced, 1)
+    print("  missed share by frames to the nearest note change: " + ", ".join(
+        f"{d}{'+' if d == NEAR_CHANGE else ''}: {x:.0%}" for d, x in enumerate(share)))
+    print("  implied pitch with the motion moved (frames): " + ", ".join(
+        f"{lag:+d}: {r / max(n, 1):.1%}" for lag, (r, n) in zip(LAGS, moved, strict=True)))
 
 
 def bridge_side_heights(tips: np.ndarray, ref_tips: np.ndarray, geom, touch_m: float
@@ -118,12 +163,25 @@ def main() -> None:
     print(f"references: bridge-side fingers over the stopped string, p5/p25/p50 "
           f"{np.percentile(heights * 1e3, [5, 25, 50]).round(1)} mm, "
           f"{np.mean(heights <= touch_m):.1%} within {touch_m * 1e3:g} mm")
+    ref_moved = np.zeros((len(LAGS), 2), int)
+    for name, motion in refs.items():
+        targets = targets_from_audio(args.data / "clips" / f"{name}.wav", motion.num_frames,
+                                     motion.fps)
+        series = check_motion(motion, targets, config=CheckConfig(with_mujoco=False),
+                              name=name).series
+        ref_moved += right_when_moved(series["implied_pitch_hz"], series["f0_hz"],
+                                      voiced_frames(targets, series, motion.num_frames))
+    print("  implied pitch with the motion moved (frames): " + ", ".join(
+        f"{lag:+d}: {r / max(n, 1):.1%}" for lag, (r, n) in zip(LAGS, ref_moved, strict=True)))
     for spec in args.model or [f"shipped={default_model_dir()}"]:
         label, _, path = spec.rpartition("=")
         model = load_checkpoint(path, "cpu")
         columns = model.feature_spec.dim if model.feature_spec.leads(
             FeatureSpec.from_dict(manifest["feature_spec"])) else None
         counts, voiced_total, heights = np.zeros(len(CAUSES), int), 0, []
+        near_missed = np.zeros(NEAR_CHANGE + 1, int)
+        near_voiced = np.zeros(NEAR_CHANGE + 1, int)
+        moved = np.zeros((len(LAGS), 2), int)
         for name in names:
             tag = ("" if args.overlap is None else f"_overlap{args.overlap}") + (
                 "" if args.guidance == 2.0 else f"_w{args.guidance:g}")
@@ -144,11 +202,12 @@ def main() -> None:
             series = check_motion(motion, targets, config=CheckConfig(with_mujoco=False),
                                   name=name).series
             tips = chunked_positions(motion).left_fingertips
-            n = min(len(tips), targets.num_frames)
-            voiced = np.zeros(len(tips), dtype=bool)
-            voiced[:n] = targets.voiced[:n]
-            voiced &= series["f0_hz"] > 0
+            voiced = voiced_frames(targets, series, len(tips))
             cause = miss_causes(tips, series, voiced, geom, touch_m)
+            near = frames_to_note_change(series["f0_hz"])
+            near_missed += np.bincount(near[cause >= 0], minlength=NEAR_CHANGE + 1)
+            near_voiced += np.bincount(near[voiced], minlength=NEAR_CHANGE + 1)
+            moved += right_when_moved(series["implied_pitch_hz"], series["f0_hz"], voiced)
             counts += np.bincount(cause[cause >= 0], minlength=len(CAUSES))
             voiced_total += int(voiced.sum())
             m = min(len(tips), len(ref_tips[name]))
@@ -163,6 +222,15 @@ def main() -> None:
         print(f"  bridge-side fingers over the stopped string, p5/p25/p50 "
               f"{np.percentile(h * 1e3, [5, 25, 50]).round(1)} mm, "
               f"{np.mean(h <= touch_m):.1%} within {touch_m * 1e3:g} mm")
+        print_timing(near_missed, near_voiced, moved)
+
+
+def voiced_frames(targets, series: dict[str, np.ndarray], num_frames: int) -> np.ndarray:
+    """(num_frames,) frames the audio voices and the check has an f0 for."""
+    n = min(num_frames, targets.num_frames)
+    voiced = np.zeros(num_frames, dtype=bool)
+    voiced[:n] = targets.voiced[:n]
+    return voiced & (series["f0_hz"] > 0)
 
 
 if __name__ == "__main__":

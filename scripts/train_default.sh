@@ -7,9 +7,11 @@
 #   scripts/train_default.sh stage1      # HICL + BICL, 20015 steps on it -> runs/stage1
 #   scripts/train_default.sh polarity-data  # the 2.5-h set of stages 2 and 3 (seed 3)
 #   scripts/train_default.sh stage2      # 2670 steps on the polarity set from stage 1's weights
-#   scripts/train_default.sh shipped     # stage 3, the shipped model: a 12000-step schedule on
-#                                        # the polarity set from stage 2's weights, exported into
-#                                        # the package
+#   scripts/train_default.sh stage3      # a 12000-step schedule on the polarity set from stage
+#                                        # 2's weights -> runs/stage3
+#   scripts/train_default.sh hover20-data  # the 1.25-h set of stage 4 (seed 4, 20-mm finger hover)
+#   scripts/train_default.sh shipped     # stage 4, the shipped model: 3400 steps on the hover20
+#                                        # set from stage 3's weights, exported into the package
 #   scripts/train_default.sh data        # synthetic dataset into $DATA (GPU performer)
 #   scripts/train_default.sh default     # compact on the full schedule (90k steps) -> runs/default
 #   scripts/train_default.sh export      # runs/$RUN/final (RUN=default) -> elgar_phys/data/default_model
@@ -18,10 +20,10 @@
 #   scripts/train_default.sh cpu-data    # the 10-minute set of the CPU fallback (seed 1)
 #   scripts/train_default.sh cpu         # the CPU fallback (the model shipped before) -> runs/cpu
 #
-# The sets of the shipped model (short-data, polarity-data) were built by commit 44f5970: since
-# then the plan moves the left hand through rests over 0.2 s rather than in one frame, and the
+# The sets of stages 1-3 (short-data, polarity-data) were built by commit 44f5970: since then
+# the plan moves the left hand through rests over 0.2 s rather than in one frame, and the
 # performer's default finger hover is 20 mm (their lines pin 13). To rebuild them exactly, run
-# those lines from a checkout of 44f5970.
+# those lines from a checkout of 44f5970. Stage 4's set (hover20-data) is this code's.
 #
 # Every training command resumes exactly from its run folder's latest checkpoint when run
 # again, so a run can be split over several sessions: STOP_AT=<step> or TIME_LIMIT=<seconds>
@@ -36,8 +38,10 @@ SEED=${SEED:-0}
 CPU_DATA=${CPU_DATA:-data/synth10}  # the CPU fallback's 10-minute set
 SHORT_DATA=${SHORT_DATA:-data/synth2h}  # stage 1's 2-hour set
 POLARITY_DATA=${POLARITY_DATA:-data/synth2h5}  # stage 2's 2.5-hour set
+HOVER20_DATA=${HOVER20_DATA:-data/synth1h25_hover20}  # stage 4's 1.25-hour set
 STAGE1=${STAGE1:-runs/stage1/final}  # stage 1's export (see "stage1")
 STAGE2=${STAGE2:-runs/stage2/final}  # stage 2's export (see "stage2")
+STAGE3=${STAGE3:-runs/stage3/final}  # stage 3's export (see "stage3")
 STEPS=${STEPS:-90000}            # ELGAR: 90k steps at batch 64
 BATCH=${BATCH:-64}               # global batch, split over the GPUs (must divide by NGPU)
 NGPU=${NGPU:-$( (nvidia-smi -L 2>/dev/null || true) | wc -l)}
@@ -106,14 +110,30 @@ case "${1:-}" in
         "$BIN/python" -m elgar_phys.checkpoint export runs/stage2/checkpoints/step_0002670 \
             "$STAGE2"
         ;;
-    shipped)
+    stage3)
         # Stage 2's weights, AdamW at 3e-4 with 300 warmup steps on a 12000-step cosine to
         # 3e-5, on one H100: 5170 steps in the rest of the call that finished the set, the
         # other 6830 in the next call, resumed from the last checkpoint (about 17 steps/s).
+        # It was the shipped model of commit c56a03b; its weights:
+        #   mkdir -p runs/stage3/final && for f in config.json ema.safetensors; do
+        #     git show c56a03b:elgar_phys/data/default_model/$f > runs/stage3/final/$f; done
         TRAIN_DATA=$POLARITY_DATA LR=3e-4 \
-            short_train hicl_bicl runs/shipped 12000 --init-from "$STAGE2"
+            short_train hicl_bicl runs/stage3 12000 --init-from "$STAGE2"
+        ;;
+    hover20-data)
+        # 150 clips of 30 s, both voices, the higher fingers 20 mm over the string; 231 s on
+        # one H200 (two solves of 80 and 70 clips).
+        "$BIN/elgar-phys" synth --out "$HOVER20_DATA" --hours 1.25 --seed 4 --device cuda \
+            --jobs 15 --batch-frames 72000 --clip-seconds 30 --hover-mm 20
+        ;;
+    shipped)
+        # Stage 3's weights, AdamW at 3e-4 with 300 warmup steps on a 3400-step cosine to
+        # 3e-5, on one H200 in the rest of the call that built the set (256 s, about 990
+        # samples/s).
+        TRAIN_DATA=$HOVER20_DATA LR=3e-4 \
+            short_train hicl_bicl runs/shipped 3400 --init-from "$STAGE3"
         rm -rf elgar_phys/data/default_model
-        "$BIN/python" -m elgar_phys.checkpoint export runs/shipped/checkpoints/step_0012000 \
+        "$BIN/python" -m elgar_phys.checkpoint export runs/shipped/checkpoints/step_0003400 \
             elgar_phys/data/default_model
         ;;
     data)
@@ -158,7 +178,7 @@ case "${1:-}" in
         train paper paper hicl_bicl  # the full loss set is the paper run itself
         ;;
     *)
-        sed -n '2,12p' "$0"
+        sed -n '2,21p' "$0"
         exit 2
         ;;
 esac

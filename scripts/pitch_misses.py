@@ -38,9 +38,11 @@ CAUSES = ("no finger down", "another string", "a bridge-side finger down too",
 
 
 def miss_causes(tips: np.ndarray, series: dict[str, np.ndarray], voiced: np.ndarray, geom,
-                touch_m: float) -> np.ndarray:
-    """(T,) cause index (`CAUSES`) of each voiced frame the check counts as off pitch, else -1.
-    `series`: the check's per-frame series of the motion (implied pitch, f0, strings)."""
+                touch_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(T,) cause index (`CAUSES`) of each voiced frame the check counts as off pitch, else -1,
+    and (T,) the distance (m) to the string of the nearest finger at the right stop (inf where
+    none is). `series`: the check's per-frame series of the motion (implied pitch, f0,
+    strings)."""
     from elgar_phys import metrics
 
     f0, stop_string = series["f0_hz"], series["stop_string"]
@@ -58,7 +60,7 @@ def miss_causes(tips: np.ndarray, series: dict[str, np.ndarray], voiced: np.ndar
     cause[missed & (right & touch).any(1)] = 2
     cause[missed & (stop_string >= 0) & (stop_string != series["target_string"])] = 1
     cause[missed & (stop_string < 0)] = 0
-    return cause
+    return cause, np.where(right, dist, np.inf).min(1)
 
 
 NEAR_CHANGE = 7  # frames from a note change; farther ones are counted together
@@ -182,6 +184,7 @@ def main() -> None:
         near_missed = np.zeros(NEAR_CHANGE + 1, int)
         near_voiced = np.zeros(NEAR_CHANGE + 1, int)
         moved = np.zeros((len(LAGS), 2), int)
+        lifted = []
         for name in names:
             tag = ("" if args.overlap is None else f"_overlap{args.overlap}") + (
                 "" if args.guidance == 2.0 else f"_w{args.guidance:g}")
@@ -203,7 +206,8 @@ def main() -> None:
                                   name=name).series
             tips = chunked_positions(motion).left_fingertips
             voiced = voiced_frames(targets, series, len(tips))
-            cause = miss_causes(tips, series, voiced, geom, touch_m)
+            cause, right_dist = miss_causes(tips, series, voiced, geom, touch_m)
+            lifted.append(right_dist[cause == CAUSES.index("the right finger lifted")])
             near = frames_to_note_change(series["f0_hz"])
             near_missed += np.bincount(near[cause >= 0], minlength=NEAR_CHANGE + 1)
             near_voiced += np.bincount(near[voiced], minlength=NEAR_CHANGE + 1)
@@ -222,6 +226,11 @@ def main() -> None:
         print(f"  bridge-side fingers over the stopped string, p5/p25/p50 "
               f"{np.percentile(h * 1e3, [5, 25, 50]).round(1)} mm, "
               f"{np.mean(h <= touch_m):.1%} within {touch_m * 1e3:g} mm")
+        lift = np.concatenate(lifted) * 1e3
+        if len(lift):
+            print(f"  the right finger lifted: its height over the string p25/p50/p75 "
+                  f"{np.percentile(lift, [25, 50, 75]).round(1)} mm, "
+                  f"{np.mean(lift <= 2 * touch_m * 1e3):.0%} within {2 * touch_m * 1e3:g} mm")
         print_timing(near_missed, near_voiced, moved)
 
 

@@ -265,7 +265,10 @@ class PitchConfig:
     voicing_threshold: float = 0.5  # on the smoothed confidence
     confidence_filter: int = 3  # median-filter width (frames) for the confidence; 1 = none
     silence_db: float = -60.0  # frames quieter than this (RMS, dBFS) are unvoiced
-    batch_size: int = 512  # CREPE frames per forward pass
+    # CREPE frames per forward pass; None: 64 on the CPU, whose caches make 64 faster than 512
+    # with the same activations (1.1x at 10 s, 1.2x at 60 s: scripts/bench_f0.py --batch-sizes),
+    # 512 on a GPU.
+    batch_size: int | None = None
     device: str = "cpu"
 
     def __post_init__(self) -> None:
@@ -279,6 +282,8 @@ class PitchConfig:
             raise ValueError("PitchConfig needs 0 < fmin < fmax")
         if self.fps <= 0:
             raise ValueError("PitchConfig.fps must be positive")
+        if self.batch_size is not None and self.batch_size < 1:
+            raise ValueError("PitchConfig.batch_size must be positive")
 
 
 @dataclass
@@ -418,9 +423,10 @@ def crepe_activations(samples: np.ndarray, count: int, config: PitchConfig) -> n
     model = crepe_model(config.model, config.device)
     centres = np.round(np.arange(count) * PITCH_SR / config.fps).astype(np.int64)
     out = np.empty((count, CREPE_BINS), dtype=np.float32)
+    step = config.batch_size or (64 if torch.device(config.device).type == "cpu" else 512)
     with torch.inference_mode():
-        for start in range(0, count, config.batch_size):
-            batch = centres[start:start + config.batch_size]
+        for start in range(0, count, step):
+            batch = centres[start:start + step]
             x = torch.from_numpy(_crepe_frames(samples, batch)).to(config.device)
             out[start:start + len(batch)] = model(x).cpu().numpy()
     return out

@@ -1,14 +1,18 @@
 """Time the f0 estimators per second of audio on this machine.
 
     python scripts/bench_f0.py [AUDIO] [--seconds S] [--methods crepe-tiny crepe-full pyin]
+        [--batch-sizes 64 512] [--repeats N]
 
 Without AUDIO it times a synthetic 10 s bowed-string-like tone (glide plus vibrato). Weight
-loading is timed apart from inference; the cache is not used.
+loading is timed apart from inference; the cache is not used. --batch-sizes times CREPE at each
+number of frames per forward pass (`PitchConfig.batch_size`), alternating over --repeats
+rounds, and says whether the tracks are the same.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import time
 
@@ -31,8 +35,11 @@ def synthetic_tone(seconds: float, sr: int = PITCH_SR) -> np.ndarray:
     return (0.3 * sum(np.sin(k * phase) / k for k in range(1, 8))).astype(np.float32)
 
 
-def bench(name: str, samples: np.ndarray, sr: int) -> None:
+def bench(name: str, samples: np.ndarray, sr: int, batch_size: int | None = None):
     config = METHODS[name]
+    if batch_size is not None and config.method == "crepe":
+        config = dataclasses.replace(config, batch_size=batch_size)
+        name = f"{name}/{batch_size}"
     load_s = 0.0
     if config.method == "crepe":
         start = time.perf_counter()
@@ -45,6 +52,7 @@ def bench(name: str, samples: np.ndarray, sr: int) -> None:
     print(f"{name:11s} {elapsed:8.2f} s for {seconds:.1f} s audio = {elapsed / seconds:6.3f} s per "
           f"audio second ({seconds / elapsed:5.1f}x real time), {len(track)} frames, "
           f"{track.voiced.mean():.0%} voiced, weights load {load_s:.2f} s")
+    return track
 
 
 def main() -> None:
@@ -52,6 +60,8 @@ def main() -> None:
     parser.add_argument("audio", nargs="?", help="audio file (default: synthetic 10 s tone)")
     parser.add_argument("--seconds", type=float, default=None, help="use only the first S seconds")
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[None])
+    parser.add_argument("--repeats", type=int, default=1)
     args = parser.parse_args()
 
     if args.audio:
@@ -63,7 +73,17 @@ def main() -> None:
     print(f"source: {args.audio or 'synthetic tone'}; cpus={os.cpu_count()} "
           f"torch_threads={torch.get_num_threads()} torch={torch.__version__}")
     for name in args.methods:
-        bench(name, samples, sr)
+        tracks = {}
+        for _ in range(args.repeats):
+            for batch_size in args.batch_sizes:
+                tracks[batch_size] = bench(name, samples, sr, batch_size)
+        first = tracks[args.batch_sizes[0]]
+        for batch_size, track in tracks.items():
+            if batch_size != args.batch_sizes[0]:
+                same = np.array_equal(track.f0_hz, first.f0_hz) and np.array_equal(
+                    track.voiced, first.voiced)
+                print(f"{name}: batch {batch_size} against {args.batch_sizes[0]}: "
+                      f"{'the same track' if same else 'a different track'}")
 
 
 if __name__ == "__main__":

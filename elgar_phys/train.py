@@ -52,7 +52,7 @@ FINAL_DIR = "final"
 # steps, logging and checkpoint intervals, workers).
 RESUME_INVARIANTS = ("config", "batch_size", "seed", "ablation", "w_hand", "w_bow", "window",
                      "hop", "lr", "betas", "weight_decay", "warmup_steps", "min_lr_ratio",
-                     "ema_decay", "grad_clip", "dropout")
+                     "ema_decay", "grad_clip", "dropout", "init_stats")
 
 
 @dataclass
@@ -91,6 +91,10 @@ class TrainConfig:
     # A fresh run's weights (model and EMA) from a checkpoint or export of the same shape, e.g.
     # the shipped model; optimizer and schedule start anew. Ignored when the run resumes.
     init_from: str | None = None
+    # With init_from: normalise with that checkpoint's statistics rather than the set's, so a
+    # fine-tune on a small set starts exactly as the checkpoint's model samples (a set of a
+    # few minutes has stats of its own, and the model would first have to relearn its scale).
+    init_stats: bool = False
     stop_at: int | None = None  # end this process at this step (scheduled stop; resume later)
     time_limit_s: float | None = None  # end this process (with a checkpoint) after this long
     progress: bool = True
@@ -305,11 +309,19 @@ def build(config: TrainConfig, dist_info: Distributed) -> Setup:
         denoiser_config = DenoiserConfig.named(config.config, **overrides)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    stats = load_stats(root)
-    motion_norm = Normalizer(stats["motion_mean"], stats["motion_std"])
-    feature_norm = Normalizer(stats["feature_mean"], stats["feature_std"])
+    if config.init_stats:
+        if not config.init_from:
+            raise UsageError("--init-stats needs --init-from")
+        init = ckpt.read_config(Path(config.init_from))
+        motion_norm = Normalizer.from_dict(init["motion_normalizer"])
+        feature_norm = Normalizer.from_dict(init["feature_normalizer"])
+    else:
+        stats = load_stats(root)
+        motion_norm = Normalizer(stats["motion_mean"], stats["motion_std"])
+        feature_norm = Normalizer(stats["feature_mean"], stats["feature_std"])
     if feature_norm.dim != spec.dim:
-        raise UsageError(f"{root}: feature stats have {feature_norm.dim} channels, the feature "
+        source = config.init_from if config.init_stats else root
+        raise UsageError(f"{source}: feature stats have {feature_norm.dim} channels, the feature "
                          f"spec {spec.dim}")
     train_set = WindowDataset(root, "train", window=config.window, hop=config.hop)
     if len(train_set) < config.batch_size:
@@ -849,6 +861,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-bf16", action="store_true", help="float32 on CUDA too")
     parser.add_argument("--init-from", default=None, metavar="CHECKPOINT",
                         help="start a new run from these weights (e.g. the shipped model)")
+    parser.add_argument("--init-stats", action="store_true",
+                        help="with --init-from: keep that checkpoint's normalisation statistics")
     parser.add_argument("--no-resume", action="store_true",
                         help="start over even if the run folder has checkpoints")
     parser.add_argument("--stop-at", type=int, default=None,

@@ -162,6 +162,28 @@ def test_a_new_run_starts_from_an_exported_model(data, tmp_path):
                       init_from=str(first.final)))
 
 
+def test_init_stats_keep_the_initial_models_normalisation(data, tmp_path):
+    from elgar_phys.model.normalizer import Normalizer
+
+    first = train(_config(data, tmp_path / "a", steps=2, val_every=100))
+    config = ckpt.read_config(first.final)
+    shifted = {k: Normalizer.from_dict(config[f"{k}_normalizer"]) for k in ("motion", "feature")}
+    shifted = {k: Normalizer(n.mean + 0.5, n.std * 2.0) for k, n in shifted.items()}
+    init = tmp_path / "init"
+    ckpt.save_checkpoint(init, None, config, ckpt.load_checkpoint(first.final).feature_spec,
+                         {"motion": shifted["motion"], "features": shifted["feature"]},
+                         ema_state=ckpt.load_tensors(first.final / ckpt.EMA_FILE))
+    own = train(_config(data, tmp_path / "b", steps=1, val_every=100, init_from=str(init)))
+    kept = train(_config(data, tmp_path / "c", steps=1, val_every=100, init_from=str(init),
+                         init_stats=True))
+    for key, name in (("motion", "motion_normalizer"), ("feature", "feature_normalizer")):
+        want = shifted[key].to_dict()
+        assert ckpt.read_config(kept.final)[name] == want
+        assert ckpt.read_config(own.final)[name] != want  # the set's own statistics
+    with pytest.raises(UsageError, match="init-from"):
+        train(_config(data, tmp_path / "d", steps=1, init_stats=True))
+
+
 def _as_version_1(src, dst):
     """The export at src as if trained on version-1 features (no polarity columns)."""
     from elgar_phys.features import FeatureSpec

@@ -71,8 +71,10 @@ def frames_to_note_change(f0: np.ndarray) -> np.ndarray:
     """(T,) frames from each frame to the nearest note change, capped at NEAR_CHANGE."""
     from elgar_phys import metrics
 
-    step = np.abs(np.nan_to_num(metrics.cents(f0[1:], f0[:-1]), nan=np.inf)) > 50
-    step |= (f0[1:] > 0) != (f0[:-1] > 0)
+    voiced = f0 > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        jump = np.abs(np.nan_to_num(metrics.cents(f0[1:], f0[:-1]), nan=np.inf)) > 50
+    step = (jump & voiced[1:] & voiced[:-1]) | (voiced[1:] != voiced[:-1])
     changes = np.nonzero(step)[0] + 1
     if not len(changes):
         return np.full(len(f0), NEAR_CHANGE)

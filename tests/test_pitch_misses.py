@@ -49,8 +49,27 @@ def test_each_miss_gets_its_cause():
     implied, stop_string = metrics.implied_pitch(tips, G.nut, G.bridge, G.open_pitch_hz, TOUCH_M)
     series = {"f0_hz": f0, "stop_string": stop_string, "implied_pitch_hz": implied,
               "target_string": np.full(len(frames), D)}
-    cause = _script().miss_causes(tips, series, np.ones(len(frames), dtype=bool), G, TOUCH_M)
+    cause, right_dist = _script().miss_causes(tips, series, np.ones(len(frames), dtype=bool), G,
+                                              TOUCH_M)
     np.testing.assert_array_equal(cause, [-1, 2, 3, 1, 4])
+    # the lifted ring finger is 12 mm over its stop; the last frame has no finger at the stop
+    np.testing.assert_allclose(right_dist[2], 0.012, atol=1e-6)
+    assert np.isinf(right_dist[4])
+
+
+def test_note_changes_and_moved_motion():
+    script = _script()
+    f0 = np.array([0, 0, 220, 220, 220, 220, 247, 247, 247, 247, 247, 247, 247, 247], float)
+    near = script.frames_to_note_change(f0)
+    # changes at frame 2 (voicing starts) and frame 6 (a whole tone up)
+    np.testing.assert_array_equal(near[:8], [2, 1, 0, 1, 2, 1, 0, 1])
+    assert near[-1] == min(7, script.NEAR_CHANGE)
+    # a motion one frame late: moving it one frame earlier (lag +1) puts every note right
+    implied = np.concatenate([[0.0], f0[:-1]])
+    moved = dict(zip(script.LAGS, script.right_when_moved(implied, f0, f0 > 0), strict=True))
+    right, voiced = moved[1]
+    assert right == voiced == 11
+    assert moved[0][0] < moved[0][1]
 
 
 def test_bridge_side_heights_are_those_of_the_fingers_beyond_the_playing_one():

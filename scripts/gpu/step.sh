@@ -6,7 +6,7 @@
 # probe), BENCH=1 (BENCH_ARGS, e.g. --warm), BATCH_FRAMES, PROBE_S,
 # GPU_TESTS=1 (GPU_TEST_FILES), INIT=CHECKPOINT (a new run starts from its weights, e.g.
 # elgar_phys/data/default_model), SEED (the synthetic set's seed), LR, HOVER_MM (the
-# performer's finger hover; 13 for the sets of the shipped model).
+# performer's finger hover; 13 for the sets of stages 1-3), W_HAND (the HICL weight).
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
@@ -18,7 +18,7 @@ train_one() {  # ablation out seconds steps
     --batch-size $B --steps $4 --lr ${LR:-4e-4} --warmup-steps 300 --ema-decay 0.999 \
     --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \
     --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress \
-    ${INIT:+--init-from $INIT}
+    ${INIT:+--init-from $INIT} ${W_HAND:+--w-hand $W_HAND}
 }
 left=$(( ${SYNTH_END:-$((END - 60))} - $(elapsed) ))
 if [ $left -gt 20 ]; then

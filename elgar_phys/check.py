@@ -230,8 +230,7 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
             summary["bsd_mm"] = bsd.mean_mm
             series["bsd_mm"] = bsd.per_frame_mm
         summary["implied_pitch_accuracy"] = metrics.pitch_accuracy(implied, f0, voiced)
-        off = np.abs(np.nan_to_num(metrics.cents(implied, f0), nan=np.inf)) > 50.0
-        series["pitch_error"] = voiced & off
+        series["pitch_error"] = voiced & ~metrics.within_cents(implied, f0)
         if pos.frog is not None:
             played = metrics.played_pitch(pos.left_fingertips, bow_string, nut, bridge, open_hz,
                                           config.touch_threshold_m)

@@ -360,6 +360,11 @@ def cents(f: np.ndarray, f_ref: np.ndarray) -> np.ndarray:
     return np.where(ok, 1200.0 * np.log2(ratio), np.nan)
 
 
+def within_cents(f: np.ndarray, f_ref: np.ndarray, tol_cents: float = 50.0) -> np.ndarray:
+    """Where f is within ±tol_cents of f_ref; False where either is NaN or not positive."""
+    return np.nan_to_num(np.abs(cents(f, f_ref)), nan=np.inf) <= tol_cents
+
+
 def string_geometry(points: np.ndarray, nut: np.ndarray,
                      bridge: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distance (m) of points (T, F, 3) to each string and stop fraction, both (T, F, 4).
@@ -426,8 +431,7 @@ def pitch_accuracy(pitch_hz: np.ndarray, f0_hz: np.ndarray, voiced: np.ndarray,
     frames = np.asarray(voiced, dtype=bool) & np.isfinite(f0) & (f0 > 0)
     if not frames.any():
         return float("nan")
-    err = np.abs(cents(np.asarray(pitch_hz)[frames], f0[frames]))
-    return float(np.mean(np.nan_to_num(err, nan=np.inf) <= tol_cents))
+    return float(np.mean(within_cents(np.asarray(pitch_hz)[frames], f0[frames], tol_cents)))
 
 
 def string_agreement(bow_string: np.ndarray, stop_string: np.ndarray,

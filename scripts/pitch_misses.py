@@ -47,12 +47,12 @@ def miss_causes(tips: np.ndarray, series: dict[str, np.ndarray], voiced: np.ndar
 
     f0, stop_string = series["f0_hz"], series["stop_string"]
     t = np.arange(len(f0))
-    off = np.abs(np.nan_to_num(metrics.cents(series["implied_pitch_hz"], f0), nan=np.inf)) > 50
+    off = ~metrics.within_cents(series["implied_pitch_hz"], f0)
     missed = voiced & (f0 > 0) & off
     string = np.maximum(stop_string, 0)
     dist, frac = (x[t, :, string] for x in metrics.string_geometry(tips, geom.nut, geom.bridge))
-    finger_cents = metrics.cents(geom.open_pitch_hz[string][:, None] / frac, f0[:, None])
-    right = np.abs(np.nan_to_num(finger_cents, nan=np.inf)) <= 50.0  # (T, F): at the right stop
+    # (T, F): at the right stop
+    right = metrics.within_cents(geom.open_pitch_hz[string][:, None] / frac, f0[:, None])
     touch = dist <= touch_m
     cause = np.full(len(f0), -1)
     cause[missed] = 4
@@ -72,8 +72,7 @@ def frames_to_note_change(f0: np.ndarray) -> np.ndarray:
     from elgar_phys import metrics
 
     voiced = f0 > 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        jump = np.abs(np.nan_to_num(metrics.cents(f0[1:], f0[:-1]), nan=np.inf)) > 50
+    jump = ~metrics.within_cents(f0[1:], f0[:-1])
     step = (jump & voiced[1:] & voiced[:-1]) | (voiced[1:] != voiced[:-1])
     changes = np.nonzero(step)[0] + 1
     if not len(changes):
@@ -93,18 +92,21 @@ def right_when_moved(implied_hz: np.ndarray, f0: np.ndarray, voiced: np.ndarray
     for i, lag in enumerate(LAGS):
         audio = slice(max(0, -lag), T - max(0, lag))
         moved = slice(max(0, lag), T + min(0, lag))
-        v = voiced[audio] & (f0[audio] > 0)
-        cents = metrics.cents(implied_hz[moved], f0[audio])
-        out[i] = int((v & (np.abs(np.nan_to_num(cents, nan=np.inf)) <= 50)).sum()), int(v.sum())
+        v = voiced[audio]
+        out[i] = int((v & metrics.within_cents(implied_hz[moved], f0[audio])).sum()), int(v.sum())
     return out
+
+
+def print_moved(moved: np.ndarray) -> None:
+    print("  implied pitch with the motion moved (frames): " + ", ".join(
+        f"{lag:+d}: {r / max(n, 1):.1%}" for lag, (r, n) in zip(LAGS, moved, strict=True)))
 
 
 def print_timing(near_missed: np.ndarray, near_voiced: np.ndarray, moved: np.ndarray) -> None:
     share = near_missed / np.maximum(near_voiced, 1)
     print("  missed share by frames to the nearest note change: " + ", ".join(
         f"{d}{'+' if d == NEAR_CHANGE else ''}: {x:.0%}" for d, x in enumerate(share)))
-    print("  implied pitch with the motion moved (frames): " + ", ".join(
-        f"{lag:+d}: {r / max(n, 1):.1%}" for lag, (r, n) in zip(LAGS, moved, strict=True)))
+    print_moved(moved)
 
 
 def bridge_side_heights(tips: np.ndarray, ref_tips: np.ndarray, geom, touch_m: float
@@ -175,8 +177,9 @@ def main() -> None:
                               name=name).series
         ref_moved += right_when_moved(series["implied_pitch_hz"], series["f0_hz"],
                                       voiced_frames(targets, series, motion.num_frames))
-    print("  implied pitch with the motion moved (frames): " + ", ".join(
-        f"{lag:+d}: {r / max(n, 1):.1%}" for lag, (r, n) in zip(LAGS, ref_moved, strict=True)))
+    print_moved(ref_moved)
+    tag = ("" if args.overlap is None else f"_overlap{args.overlap}") + (
+        "" if args.guidance == 2.0 else f"_w{args.guidance:g}")
     for spec in args.model or [f"shipped={default_model_dir()}"]:
         label, _, path = spec.rpartition("=")
         model = load_checkpoint(path, "cpu")
@@ -188,8 +191,6 @@ def main() -> None:
         moved = np.zeros((len(LAGS), 2), int)
         lifted = []
         for name in names:
-            tag = ("" if args.overlap is None else f"_overlap{args.overlap}") + (
-                "" if args.guidance == 2.0 else f"_w{args.guidance:g}")
             kept = (args.samples / f"{label}_{name}_seed{args.seed}{tag}.npz" if args.samples
                     else None)
             if kept is not None and kept.exists():

@@ -99,14 +99,13 @@ def f0_recovery(controls: SoundControls, samples: np.ndarray, sr: int, pitch_con
     (f0 = 0, at least `margin` frames from sound) the tracker calls voiced.
     """
     from elgar_phys.audio import PitchConfig, estimate_f0
-    from elgar_phys.metrics import cents
+    from elgar_phys.metrics import within_cents
 
     config = pitch_config or PitchConfig(model="tiny", fps=controls.fps)
     track = estimate_f0(np.asarray(samples, dtype=np.float32), sr, config)
     count = min(len(track), len(controls))
     f0 = track.f0_hz[:count]
-    ok = track.voiced[:count] & (np.abs(np.nan_to_num(cents(f0, controls.f0_hz[:count]),
-                                                      nan=1e9)) <= tolerance_cents)
+    ok = track.voiced[:count] & within_cents(f0, controls.f0_hz[:count], tolerance_cents)
     steady = steady_frames(controls, margin)[:count]
     sounding = controls.sounding[:count]
     silent = ~(np.convolve(sounding.astype(float), np.ones(2 * margin + 1), "same") > 0)

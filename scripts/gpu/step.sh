@@ -6,19 +6,22 @@
 # probe), BENCH=1 (BENCH_ARGS, e.g. --warm), BATCH_FRAMES, PROBE_S,
 # GPU_TESTS=1 (GPU_TEST_FILES), INIT=CHECKPOINT (a new run starts from its weights, e.g.
 # elgar_phys/data/default_model), SEED (the synthetic set's seed), LR, HOVER_MM (the
-# performer's finger hover; 13 for the sets of stages 1-3), W_HAND (the HICL weight).
+# performer's finger hover; 13 for the sets of stages 1-3), W_HAND (the HICL weight; an ABL entry
+# LOSSES:W, e.g. "hicl_bicl:4 hicl_bicl:8", gives one run its own, in runs/LOSSES_wW).
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
 if [ "${BENCH:-0}" = 1 ]; then  # the bench compares graph replay on/off and runs the GPU tests
   GPU_TESTS=${GPU_TESTS:-1}; BENCH_S=$(( ${BENCH_S:-0} > 150 ? ${BENCH_S:-0} : 150 ))
 fi
-train_one() {  # ablation out seconds steps
-  python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $1 \
+run_name() { case $1 in *:*) echo ${1%%:*}_w${1#*:};; *) echo $1;; esac; }
+train_one() {  # ablation[:w_hand] out seconds steps
+  local losses=${1%%:*} w=$W_HAND; case $1 in *:*) w=${1#*:};; esac
+  python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $losses \
     --batch-size $B --steps $4 --lr ${LR:-4e-4} --warmup-steps 300 --ema-decay 0.999 \
     --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \
     --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress \
-    ${INIT:+--init-from $INIT} ${W_HAND:+--w-hand $W_HAND}
+    ${INIT:+--init-from $INIT} ${w:+--w-hand $w}
 }
 left=$(( ${SYNTH_END:-$((END - 60))} - $(elapsed) ))
 if [ $left -gt 20 ]; then
@@ -33,7 +36,7 @@ fi
 echo "clips: $(ls $DATA/clips/*.npz 2>/dev/null | wc -l)"
 [ -n "${STEPS:-}" ] && [ ! -f $W/steps ] && echo $STEPS > $W/steps
 if [ -f $DATA/manifest.json ] && [ ! -f $W/steps ]; then
-  for ab in $ABL; do train_one $ab $W/probe_$ab ${PROBE_S:-40} 100000 > $W/probe_$ab.log 2>&1 & done
+  for ab in $ABL; do n=$(run_name $ab); train_one $ab $W/probe_$n ${PROBE_S:-40} 100000 > $W/probe_$n.log 2>&1 & done
   wait; tail -2 $W/probe_hicl_bicl.log
   python3 - > $W/steps <<'PY'
 import json, os
@@ -51,13 +54,13 @@ if [ -f $W/steps ]; then
   left=$(( END - ${PACK_S:-40} - ${BENCH_S:-0} - $(elapsed) ))
   if [ $left -gt 30 ]; then
     for ab in $ABL; do
-      train_one $ab $W/runs/$ab $left $(cat $W/steps) >> $W/train_$ab.log 2>&1 &
+      n=$(run_name $ab); train_one $ab $W/runs/$n $left $(cat $W/steps) >> $W/train_$n.log 2>&1 &
     done; wait
-    echo "train done at $(elapsed)s"; for ab in $ABL; do tail -1 $W/train_$ab.log; done
+    echo "train done at $(elapsed)s"; for ab in $ABL; do tail -1 $W/train_$(run_name $ab).log; done
   fi
 fi
 for ab in $ABL; do
-  c=$W/runs/$ab/checkpoints; [ -d $c ] || continue
+  ab=$(run_name $ab); c=$W/runs/$ab/checkpoints; [ -d $c ] || continue
   last=$(ls -d $c/step_* | sort | tail -1)
   python3 -m elgar_phys.checkpoint export $last $OUT/$ab > /dev/null && echo "$ab: $last"
 done

@@ -49,7 +49,7 @@ def test_layout_and_manifest(built):
         assert m.f0 is not None and m.contact_string is not None and m.bow_dir is not None
         assert (built / "clips" / f"{c['name']}.wav").stat().st_size > 2 * 16000 * CLIP_S
     assert not any(p.name.startswith(".tmp-") for p in built.rglob("*"))
-    assert manifest["performer"] == {"hover_m": PerformerConfig().hover_m}
+    assert manifest["performer"] == {"hover_m": PerformerConfig().hover_m, "sdf": "grid"}
 
 
 def test_a_resume_with_another_finger_hover_is_refused(built, tmp_path):
@@ -72,9 +72,11 @@ def test_a_resume_with_another_finger_hover_is_refused(built, tmp_path):
     build_dataset(stopped, replace(CFG, hours=CLIP_S / 3600))
     (stopped / "manifest.json").unlink()
     assert json.loads((stopped / "build.json").read_text()) == {
-        "performer": {"hover_m": PerformerConfig().hover_m}}
+        "performer": {"hover_m": PerformerConfig().hover_m, "sdf": "grid"}}
     with pytest.raises(UsageError, match="hover of 20 mm, this build's is 13 mm"):
         build_dataset(stopped, replace(CFG, performer=replace(CFG.performer, hover_m=0.013)))
+    with pytest.raises(UsageError, match="played with the grid SDF, this build's is the warp"):
+        build_dataset(stopped, replace(CFG, performer=replace(CFG.performer, sdf="warp")))
 
 
 def test_parallel_build_is_identical_and_resumes(built, tmp_path):

@@ -278,6 +278,18 @@ def test_batched_solve_equals_clips_solved_alone():
         assert (x.tip - y.tip).norm(dim=-1).max() < 0.001
 
 
+def test_auto_sdf_is_the_grid_on_every_device():
+    """A set's motions must not depend on where it was built: "auto" is the grid the shipped
+    model's GPU-built sets used, on the CPU too, even where warp is installed."""
+    from elgar_phys.synth.performer import resolve_sdf
+
+    assert resolve_sdf(PerformerConfig()) == "grid"
+    assert resolve_sdf(PerformerConfig(device="cuda")) == "grid"
+    assert resolve_sdf(PerformerConfig(sdf="warp")) == "warp"
+    with pytest.raises(ValueError, match="sdf must be"):
+        resolve_sdf(PerformerConfig(sdf="exact"))
+
+
 def test_performer_runs_without_warp_and_trimesh(grid_and_exact):
     """A fresh interpreter where warp and trimesh cannot be imported plays a note on the grid
     SDF, seated pose and neck profile from the cache (filled here first)."""

@@ -31,7 +31,8 @@ def register(subparsers) -> None:
                    help="height of the higher fingers over the string (default: the "
                         "performer's, 20; the sets of the shipped model: 13)")
     p.add_argument("--sdf", choices=("auto", "warp", "grid"), default="auto",
-                   help="cello distances: exact warp queries or the cached grid SDF")
+                   help="cello distances: the cached grid SDF (auto: the shipped model's "
+                        "sets) or exact warp queries (CPU)")
     p.add_argument("--cache", type=Path, default=None,
                    help="cache folder of derived geometry (default $ELGAR_PHYS_CACHE or "
                         "~/.cache/elgar-phys)")

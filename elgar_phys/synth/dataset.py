@@ -26,7 +26,7 @@ import numpy as np
 
 from elgar_phys.errors import UsageError
 from elgar_phys.features import FeatureSpec
-from elgar_phys.synth.performer import PerformerConfig, PlayingTargets
+from elgar_phys.synth.performer import PerformerConfig, PlayingTargets, resolve_sdf
 
 DATASET_FORMAT = "elgar-phys-dataset"
 DATASET_VERSION = 1
@@ -222,22 +222,32 @@ def build_dataset(out: str | Path, cfg: BuildConfig = BuildConfig()) -> Path:
 
 def _pin_performer(out: Path, performer: PerformerConfig) -> None:
     """A resumed build must play its remaining clips as the finished ones were played: the
-    first build of a folder records its performer's hover in build.json (a set from before
-    that file has it in its manifest, or is a legacy set), and a later one must match it."""
+    first build of a folder records its performer's hover and cello distances in build.json
+    (a set from before that file has the hover in its manifest, or is a legacy set), and a
+    later one must match them."""
     build, manifest = out / "build.json", out / "manifest.json"
     if build.exists():
-        recorded = json.loads(build.read_text())["performer"]["hover_m"]
+        recorded = json.loads(build.read_text())["performer"]
     elif manifest.exists():
-        recorded = json.loads(manifest.read_text()).get("performer", {}).get("hover_m",
-                                                                              LEGACY_HOVER_M)
+        recorded = json.loads(manifest.read_text()).get("performer", {})
+        recorded.setdefault("hover_m", LEGACY_HOVER_M)
     else:
         out.mkdir(parents=True, exist_ok=True)
-        _write_json(build, {"performer": {"hover_m": performer.hover_m}})
+        _write_json(build, {"performer": performer_record(performer)})
         return
-    if abs(recorded - performer.hover_m) > 1e-9:
+    if abs(recorded["hover_m"] - performer.hover_m) > 1e-9:
         raise UsageError(f"{out}: its clips were played with a finger hover of "
-                         f"{recorded * 1e3:g} mm, this build's is {performer.hover_m * 1e3:g} mm "
-                         "(--hover-mm)")
+                         f"{recorded['hover_m'] * 1e3:g} mm, this build's is "
+                         f"{performer.hover_m * 1e3:g} mm (--hover-mm)")
+    sdf = resolve_sdf(performer)
+    if recorded.get("sdf", sdf) != sdf:
+        raise UsageError(f"{out}: its clips were played with the {recorded['sdf']} SDF, this "
+                         f"build's is the {sdf} one (--sdf)")
+
+
+def performer_record(performer: PerformerConfig) -> dict:
+    """What a set records of its performer: the settings that change how its clips look."""
+    return {"hover_m": performer.hover_m, "sdf": resolve_sdf(performer)}
 
 
 def write_manifest(out: Path, cfg: BuildConfig) -> Path:
@@ -253,7 +263,7 @@ def write_manifest(out: Path, cfg: BuildConfig) -> Path:
     manifest = {"format": DATASET_FORMAT, "version": DATASET_VERSION, "seed": cfg.seed,
                 "fps": cfg.fps, "sample_rate": cfg.sample_rate,
                 "clip_seconds": cfg.clip_seconds, "feature_spec": cfg.features.to_dict(),
-                "performer": {"hover_m": cfg.performer.hover_m}, "clips": clips}
+                "performer": performer_record(cfg.performer), "clips": clips}
     write_stats(out, [c["name"] for c in clips if c["split"] == "train"] or
                 [c["name"] for c in clips])
     path = out / "manifest.json"

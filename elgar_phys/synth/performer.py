@@ -252,9 +252,12 @@ class PerformerConfig:
     pair_band_m: float = 0.03  # clearance below which a point-segment pair is costed
     dtype: torch.dtype = torch.float32
     device: str = "cpu"
-    # Cello distances: "warp" (exact mesh queries, linearised between refreshes; CPU), "grid"
-    # (cached grid SDF, trilinear in torch on the solve's device) or "auto" (warp where it is
-    # installed and the device is the CPU, else the grid).
+    # Cello distances: "grid" (cached grid SDF, trilinear in torch on the solve's device) or
+    # "warp" (exact mesh queries, linearised between refreshes; CPU). "auto" is the grid on
+    # every device: both play the references equally well, but into different poses of the
+    # redundant joints, and a model fits the one it was trained on (the shipped one, built on
+    # GPUs, the grid): the shipped model's diffusion loss on the same five held-out pieces is
+    # 0.055 on grid-built motions and 0.167 on warp-built ones (scripts/set_loss.py).
     sdf: str = "auto"
     progress: bool = False
 
@@ -490,11 +493,7 @@ def resolve_sdf(cfg: PerformerConfig) -> str:
     """The SDF kind `cfg.sdf` stands for here ("warp" or "grid")."""
     if cfg.sdf not in ("auto", "warp", "grid"):
         raise ValueError(f"sdf must be 'auto', 'warp' or 'grid', not {cfg.sdf!r}")
-    if cfg.sdf != "auto":
-        return cfg.sdf
-    from elgar_phys.synth.cache import have_warp
-
-    return "warp" if have_warp() and torch.device(cfg.device).type == "cpu" else "grid"
+    return "grid" if cfg.sdf == "auto" else cfg.sdf
 
 
 def _cello_distance(geom: CelloGeometry, cfg: PerformerConfig, max_dist: float):

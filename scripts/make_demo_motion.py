@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from elgar_phys.motion import save_motion
-from elgar_phys.synth.performer import Note, passage_targets, perform
+from elgar_phys.synth.performer import Note, PerformerConfig, passage_targets, perform
 
 ROOT = Path(__file__).resolve().parents[1]
 D, A = 2, 3
@@ -22,8 +22,9 @@ SCALE = [Note(D, 0, 0, 4), Note(D, 2, 1, 4), Note(D, 4, 3, 4), Note(D, 5, 4, 4),
 
 
 def main() -> None:
-    out = save_motion(perform(passage_targets(SCALE)), ROOT / "elgar_phys" / "data" /
-                      "demo_scale.npz")
+    # The stored demo was played with the exact SDF (the CPU's default when it was made).
+    motion = perform(passage_targets(SCALE), PerformerConfig(sdf="warp"))
+    out = save_motion(motion, ROOT / "elgar_phys" / "data" / "demo_scale.npz")
     print(f"wrote {out}")
 
 

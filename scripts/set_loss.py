@@ -25,9 +25,13 @@ def set_losses(model_dir: Path, data: Path, split: str, windows: int, device: st
     from elgar_phys.errors import UsageError
 
     ckpt_config = json.loads((model_dir / "config.json").read_text())
-    name = ckpt_config.get("train_config", {}).get("config", "compact")
-    config = tr.TrainConfig(data=str(data), config=name, batch_size=1, init_from=str(model_dir),
-                            init_stats=True, device=device, seed=seed, num_workers=0)
+    # The checkpoint's own run settings (named config, loss weights), on this set.
+    trained = ckpt_config.get("train_config", {})
+    config = tr.TrainConfig.from_dict({
+        **trained, "data": str(data), "batch_size": 1, "init_from": str(model_dir),
+        "init_stats": True, "device": device, "seed": seed, "num_workers": 0,
+        "window": int(ckpt_config["denoiser"]["window"]),
+        "hop": int(trained.get("hop", ckpt_config["denoiser"]["window"] // 5))})
     dist_info = tr.Distributed(device=torch.device(device))
     s = tr.build(config, dist_info)
     tr.init_weights(model_dir, s, dist_info)

@@ -286,3 +286,24 @@ def test_cli_train_bad_input_exits_2(tmp_path, capsys, data):
     code = main(["train", "--data", str(data), "--out", str(tmp_path / "r"), "--config",
                  "huge", "--steps", "1", "--no-progress"])
     assert code == 2 and "unknown denoiser config" in capsys.readouterr().err
+
+
+def test_set_loss_script_measures_a_checkpoint_on_a_set(data, tmp_path):
+    """scripts/set_loss.py: the losses of a run's export on a set, with its own statistics and
+    weights, the same on every call (fixed noise), and higher on a set it was not trained on."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "set_loss.py"
+    spec = importlib.util.spec_from_file_location("set_loss", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    run = train(_config(data, tmp_path / "run", steps=30, lr=3e-3, val_every=100))
+    n, own = script.set_losses(run.final, data, "train", 8, "cpu")
+    again = script.set_losses(run.final, data, "train", 8, "cpu")[1]
+    other = make_dataset(tmp_path / "other", clips=6, frames=60, seed=5)
+    _, theirs = script.set_losses(run.final, other, "train", 8, "cpu")
+    assert n == 8 and own == again
+    assert {"simple", "hand", "bow", "position"} <= set(own)
+    assert all(np.isfinite(v) and v >= 0 for v in own.values())
+    assert theirs["simple"] > own["simple"]

@@ -580,22 +580,60 @@ def validate(s: Setup, config: TrainConfig, device: torch.device) -> dict[str, f
     implied pitch) from the FK positions of a short DDIM sample of a few windows."""
     if s.val_set is None:
         return {}
-    solo = Distributed(device=device)
     ema = s.ema.eval()
     idx = _val_indices(len(s.val_set), config.val_windows)
-    totals: dict[str, float] = {}
-    count = 0
-    for start in range(0, len(idx), 16):
-        chunk = idx[start:start + 16]
-        batch = to_device(_collate([s.val_set[i] for i in chunk]), device)
-        g = step_generator(config.seed + 99_991, start, device)
-        terms = loss_terms(s, ema, batch, g, len(chunk), solo, config, cond_drop=0.0)
-        for k, v in terms.items():
-            totals[k] = totals.get(k, 0.0) + float(v) * len(chunk)
-        count += len(chunk)
-    out = {f"val_{k}": v / count for k, v in totals.items()}
+    losses = mean_loss_terms(s, config, ema, s.val_set, idx, device)
+    out = {f"val_{k}": v for k, v in losses.items()}
     out.update(sample_metrics(s, config, ema, device))
     return out
+
+
+@torch.no_grad()
+def mean_loss_terms(s: Setup, config: TrainConfig, model: nn.Module, dataset,
+                    indices: Sequence[int], device: torch.device) -> dict[str, float]:
+    """The loss terms of `model` averaged over `dataset[indices]`, with noise and timesteps
+    fixed by the run's seed (the same draws on every call)."""
+    solo = Distributed(device=device)
+    totals: dict[str, float] = {}
+    for start in range(0, len(indices), 16):
+        chunk = indices[start:start + 16]
+        batch = to_device(_collate([dataset[i] for i in chunk]), device)
+        g = step_generator(config.seed + 99_991, start, device)
+        terms = loss_terms(s, model, batch, g, len(chunk), solo, config, cond_drop=0.0)
+        for k, v in terms.items():
+            totals[k] = totals.get(k, 0.0) + float(v) * len(chunk)
+    return {k: v / len(indices) for k, v in totals.items()}
+
+
+def checkpoint_on_set(model_dir: Path, data: Path, device: str, **overrides: Any
+                      ) -> tuple[Setup, TrainConfig]:
+    """A Setup on set `data` that holds checkpoint `model_dir`'s weights (model and EMA),
+    statistics and run settings (named config, loss weights, window), to measure it there."""
+    saved = ckpt.read_config(model_dir)
+    config = TrainConfig.from_dict({
+        **saved.get("train_config", {}), "data": str(data), "batch_size": 1,
+        "init_from": str(model_dir), "init_stats": True, "device": device, "num_workers": 0,
+        "window": int(saved["denoiser"]["window"]), **overrides})
+    dist_info = Distributed(device=torch.device(device))
+    s = build(config, dist_info)
+    init_weights(model_dir, s, dist_info)
+    return s, config
+
+
+def all_windows(root: Path, window: int, hop: int, splits: Sequence[str] = ("train", "val",
+                                                                             "test")):
+    """The windows of every split of set `root` that has clips, one dataset after another."""
+    from torch.utils.data import ConcatDataset
+
+    from elgar_phys.dataset import WindowDataset
+
+    parts = []
+    for split in splits:
+        try:
+            parts.append(WindowDataset(root, split, window=window, hop=hop))
+        except (UsageError, ValueError):  # a split with no clips
+            continue
+    return ConcatDataset(parts)
 
 
 @torch.no_grad()

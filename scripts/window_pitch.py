@@ -12,38 +12,20 @@ never saw (scripts/model_table.py: the full long-form generation instead).
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import replace
 from pathlib import Path
 
 import torch
-from torch.utils.data import ConcatDataset
 
 
 def window_metrics(model_dir: Path, data: Path, steps: int, device: str = "cpu"
                    ) -> tuple[int, dict[str, float]]:
     from elgar_phys import train as tr
-    from elgar_phys.dataset import WindowDataset
-    from elgar_phys.errors import UsageError
 
-    ckpt_config = json.loads((model_dir / "config.json").read_text())
-    window = int(ckpt_config["denoiser"]["window"])
-    config = tr.TrainConfig.from_dict({
-        **ckpt_config.get("train_config", {}), "data": str(data), "batch_size": 1,
-        "init_from": str(model_dir), "init_stats": True, "device": device, "num_workers": 0,
-        "window": window, "val_ddim_steps": steps})
-    dist_info = tr.Distributed(device=torch.device(device))
-    s = tr.build(config, dist_info)
-    tr.init_weights(model_dir, s, dist_info)
-    parts = []
-    for split in ("train", "val", "test"):
-        try:
-            parts.append(WindowDataset(data, split, window=window, hop=window))
-        except (UsageError, ValueError):  # a split with no clips
-            continue
-    s.val_set = ConcatDataset(parts)
+    s, config = tr.checkpoint_on_set(model_dir, data, device, val_ddim_steps=steps)
+    s.val_set = tr.all_windows(data, config.window, hop=config.window)
     config = replace(config, val_sample_windows=len(s.val_set))
-    return len(s.val_set), tr.sample_metrics(s, config, s.ema, dist_info.device)
+    return len(s.val_set), tr.sample_metrics(s, config, s.ema, torch.device(device))
 
 
 def main() -> None:

@@ -5,12 +5,12 @@
 
 Each clip of the split is generated from its recording's features with every checkpoint, then
 checked against the recording's f0 (torchcrepe) with the clip's own performance as the reference
-for BF1 and BCS. Printed: mean FCD, BSD, BF1, BCS, implied-pitch accuracy, string agreement and
+for BF1 and BCS. Printed: mean FCD, BSD, BF1, BCS, implied-pitch accuracy, string agreement,
 the worst penetration over pair classes (max depth, share of penetrating frames; means over the
-clips, then the worst clip's) and jerk, per model; with --refine, each model's `generate
---refine` samples (the defaults) in a second row (--only-refined: that row alone; --no-repair:
-without the repair of stuck runs). --per-clip also prints every clip's figures; --clips limits
-the split to the clips named.
+clips, then the worst clip's), jerk and played-pitch accuracy, per model; with --refine, each
+model's `generate --refine` samples (the defaults) in a second row (--only-refined: that row
+alone; --no-repair: without the repair of stuck runs). --per-clip also prints every clip's
+figures; --clips limits the split to the clips named.
 """
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ def main() -> None:
     if not names:
         raise SystemExit(f"{args.data}: no clips in split {args.split!r}")
     header = ["model", *(c[0] for c in COLUMNS), "penetration max mm", "penetrating frames %",
-              "worst clip: max mm", "worst clip: frames %", "jerk m/s³"]
+              "worst clip: max mm", "worst clip: frames %", "jerk m/s³", "played pitch %"]
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     start = time.perf_counter()
     for spec in args.model:
@@ -116,7 +116,8 @@ def main() -> None:
                       f"{100 * mean(rows, 'penetration_frames'):.1f}",
                       f"{max(r['penetration_max_mm'] for r in rows):.1f}",
                       f"{100 * max(r['penetration_frames'] for r in rows):.2f}",
-                      f"{mean(rows, 'jerk_m_s3'):.0f}"]
+                      f"{mean(rows, 'jerk_m_s3'):.0f}",
+                      f"{100 * mean(rows, 'played_pitch_accuracy'):.1f}"]
             lines.append("| " + " | ".join(cells) + " |")
             if args.per_clip:
                 for r in rows:

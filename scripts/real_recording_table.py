@@ -1,13 +1,13 @@
 """Checkpoints on the shared real recording, with the real performance as the reference.
 
     .venv/bin/python scripts/real_recording_table.py [--reference ../shared/reference] \
-        [--model NAME=CHECKPOINT ...] [--refine]
+        [--model NAME=CHECKPOINT ...] [--refine] [--seed S]
 
-Each model generates from `spd_cello01/cello01.wav` (seed 0, DDIM 50, w 2); the sample is
-checked against the recording's f0 (torchcrepe) and, for BF1 and BCS, against the captured
-performance (`cello01_smplx.npz` with the bow of `cello01_bow_contact_instrument_frame.npz`).
-The first row is that performance itself. With --refine each model has a second row:
-`generate --refine`.
+Each model generates from `spd_cello01/cello01.wav` (seed 0 unless --seed, DDIM 50, w 2); the
+sample is checked against the recording's f0 (torchcrepe) and, for BF1 and BCS, against the
+captured performance (`cello01_smplx.npz` with the bow of
+`cello01_bow_contact_instrument_frame.npz`). The first row is that performance itself. With
+--refine each model has a second row: `generate --refine`.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ def main() -> None:
     parser.add_argument("--refine", action="store_true")
     parser.add_argument("--guidance", type=float, default=2.0, help="CFG weight w")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=0, help="the samples' seed")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -66,7 +67,8 @@ def main() -> None:
         label, _, path = spec.rpartition("=")
         model = load_checkpoint(path, "cpu")
         for refine in (False, True) if args.refine else (False,):
-            motion = generate(wav, checkpoint=model, refine=refine, guidance=args.guidance)
+            motion = generate(wav, checkpoint=model, refine=refine, guidance=args.guidance,
+                              seed=args.seed)
             n = min(motion.num_frames, real.num_frames)  # the recording's f0 is computed once
             report = check_motion(motion.slice(0, n), targets_window(targets, 0, n),
                                   reference=real.slice(0, n), config=config)

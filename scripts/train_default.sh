@@ -10,8 +10,11 @@
 #   scripts/train_default.sh stage3      # a 12000-step schedule on the polarity set from stage
 #                                        # 2's weights -> runs/stage3
 #   scripts/train_default.sh hover20-data  # the 1.25-h set of stage 4 (seed 4, 20-mm finger hover)
-#   scripts/train_default.sh shipped     # stage 4, the shipped model: 3400 steps on the hover20
-#                                        # set from stage 3's weights, exported into the package
+#   scripts/train_default.sh stage4      # 3400 steps on the hover20 set from stage 3's weights
+#   scripts/train_default.sh stage5-data # the 1-h set of stage 5 (seed 5, 20-mm hover, grid SDF)
+#   scripts/train_default.sh shipped     # stage 5, the shipped model: 3000 steps on the stage-5
+#                                        # set from stage 4's weights, hand weight 8, exported
+#                                        # into the package
 #   scripts/train_default.sh data        # synthetic dataset into $DATA (GPU performer)
 #   scripts/train_default.sh default     # compact on the full schedule (90k steps) -> runs/default
 #   scripts/train_default.sh export      # runs/$RUN/final (RUN=default) -> elgar_phys/data/default_model
@@ -23,7 +26,8 @@
 # The sets of stages 1-3 (short-data, polarity-data) were built by commit 44f5970: since then
 # the plan moves the left hand through rests over 0.2 s rather than in one frame, and the
 # performer's default finger hover is 20 mm (their lines pin 13). To rebuild them exactly, run
-# those lines from a checkout of 44f5970. Stage 4's set (hover20-data) is this code's.
+# those lines from a checkout of 44f5970. Stage 4's set (hover20-data) was built by this
+# code's performer with the grid SDF, as every GPU build is; so was stage 5's.
 #
 # Every training command resumes exactly from its run folder's latest checkpoint when run
 # again, so a run can be split over several sessions: STOP_AT=<step> or TIME_LIMIT=<seconds>
@@ -39,9 +43,11 @@ CPU_DATA=${CPU_DATA:-data/synth10}  # the CPU fallback's 10-minute set
 SHORT_DATA=${SHORT_DATA:-data/synth2h}  # stage 1's 2-hour set
 POLARITY_DATA=${POLARITY_DATA:-data/synth2h5}  # stage 2's 2.5-hour set
 HOVER20_DATA=${HOVER20_DATA:-data/synth1h25_hover20}  # stage 4's 1.25-hour set
+STAGE5_DATA=${STAGE5_DATA:-data/synth1h_stage5}  # stage 5's 1-hour set
 STAGE1=${STAGE1:-runs/stage1/final}  # stage 1's export (see "stage1")
 STAGE2=${STAGE2:-runs/stage2/final}  # stage 2's export (see "stage2")
 STAGE3=${STAGE3:-runs/stage3/final}  # stage 3's export (see "stage3")
+STAGE4=${STAGE4:-runs/stage4/final}  # stage 4's export (see "stage4")
 STEPS=${STEPS:-90000}            # ELGAR: 90k steps at batch 64
 BATCH=${BATCH:-64}               # global batch, split over the GPUs (must divide by NGPU)
 NGPU=${NGPU:-$( (nvidia-smi -L 2>/dev/null || true) | wc -l)}
@@ -126,14 +132,29 @@ case "${1:-}" in
         "$BIN/elgar-phys" synth --out "$HOVER20_DATA" --hours 1.25 --seed 4 --device cuda \
             --jobs 15 --batch-frames 72000 --clip-seconds 30 --hover-mm 20
         ;;
-    shipped)
+    stage4)
         # Stage 3's weights, AdamW at 3e-4 with 300 warmup steps on a 3400-step cosine to
         # 3e-5, on one H200 in the rest of the call that built the set (256 s, about 990
-        # samples/s).
+        # samples/s). It was the shipped model of commit a4a651e; its weights:
+        #   mkdir -p runs/stage4/final && for f in config.json ema.safetensors; do
+        #     git show a4a651e:elgar_phys/data/default_model/$f > runs/stage4/final/$f; done
         TRAIN_DATA=$HOVER20_DATA LR=3e-4 \
-            short_train hicl_bicl runs/shipped 3400 --init-from "$STAGE3"
+            short_train hicl_bicl runs/stage4 3400 --init-from "$STAGE3"
+        ;;
+    stage5-data)
+        # 120 clips of 30 s, both voices, 20-mm hover; 196 s on one H200 (solves of 80 and
+        # 40 clips).
+        "$BIN/elgar-phys" synth --out "$STAGE5_DATA" --hours 1 --seed 5 --device cuda \
+            --jobs 15 --batch-frames 72000 --clip-seconds 30
+        ;;
+    shipped)
+        # Stage 4's weights, HICL weighted 8 rather than 1, AdamW at 3e-4 with 300 warmup
+        # steps on a 3000-step cosine to 3e-5, on one H200 in the rest of the call that built
+        # the set (about 160 s, 1500 samples/s).
+        TRAIN_DATA=$STAGE5_DATA LR=3e-4 \
+            short_train hicl_bicl runs/shipped 3000 --init-from "$STAGE4" --w-hand 8
         rm -rf elgar_phys/data/default_model
-        "$BIN/python" -m elgar_phys.checkpoint export runs/shipped/checkpoints/step_0003400 \
+        "$BIN/python" -m elgar_phys.checkpoint export runs/shipped/checkpoints/step_0003000 \
             elgar_phys/data/default_model
         ;;
     data)
@@ -178,7 +199,7 @@ case "${1:-}" in
         train paper paper hicl_bicl  # the full loss set is the paper run itself
         ;;
     *)
-        sed -n '2,21p' "$0"
+        sed -n '2,24p' "$0"
         exit 2
         ;;
 esac

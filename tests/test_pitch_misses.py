@@ -2,25 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
+from project_scripts import load_script
 
 from elgar_phys import metrics
 from elgar_phys.cello import default_cello
 
-ROOT = Path(__file__).resolve().parents[1]
 G = default_cello()
 D, A = 2, 3
 TOUCH_M = 0.008
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("pitch_misses", ROOT / "scripts/pitch_misses.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("pitch_misses")
 
 
 def _tip(string: int, semitones: float, height_m: float) -> np.ndarray:

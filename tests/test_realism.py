@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
+from project_scripts import load_script
 
 from elgar_phys.cello import default_cello
 from elgar_phys.cli import demo_motion_path
@@ -28,7 +27,6 @@ from elgar_phys.realism import (
 )
 
 GEOM = default_cello()
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_bow_speed_of_a_steady_stroke():
@@ -126,9 +124,7 @@ def test_a_motion_played_at_half_speed():
 
 
 def test_script_compares_motion_files(tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location("realism_script", ROOT / "scripts/realism.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = load_script("realism")
     demo = load_motion(demo_motion_path())
     save_motion(demo, tmp_path / "a.npz")
     save_motion(replace(demo, fps=demo.fps / 2), tmp_path / "slow.npz")

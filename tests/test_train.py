@@ -15,6 +15,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
+from project_scripts import load_script
 from synthetic_dataset import make_dataset
 
 from elgar_phys import checkpoint as ckpt
@@ -288,21 +289,10 @@ def test_cli_train_bad_input_exits_2(tmp_path, capsys, data):
     assert code == 2 and "unknown denoiser config" in capsys.readouterr().err
 
 
-def _script(name: str):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    return script
-
-
 def test_set_loss_script_measures_a_checkpoint_on_a_set(data, tmp_path):
     """scripts/set_loss.py: the losses of a run's export on a set, with its own statistics and
     weights, the same on every call (fixed noise), and higher on a set it was not trained on."""
-    script = _script("set_loss")
+    script = load_script("set_loss")
     run = train(_config(data, tmp_path / "run", steps=30, lr=3e-3, val_every=100))
     n, own = script.set_losses(run.final, data, "train", 8, "cpu")
     again = script.set_losses(run.final, data, "train", 8, "cpu")[1]
@@ -318,7 +308,7 @@ def test_window_pitch_script_samples_every_window_of_a_set(data, tmp_path):
     """scripts/window_pitch.py: validation's sampled figures over every non-overlapping window
     of all splits (6 clips of 60 frames, windows of 30: 12)."""
     run = train(_config(data, tmp_path / "run", steps=2, val_every=100))
-    n, metrics = _script("window_pitch").window_metrics(run.final, data, steps=2)
+    n, metrics = load_script("window_pitch").window_metrics(run.final, data, steps=2)
     assert n == 12
     assert {"val_fcd_mm", "val_bsd_mm", "val_implied_pitch_accuracy"} <= set(metrics)
     assert 0.0 <= metrics["val_implied_pitch_accuracy"] <= 1.0

@@ -29,7 +29,7 @@ def register(subparsers) -> None:
                    help="frames solved together on the device (default 30000)")
     p.add_argument("--hover-mm", type=float, default=None,
                    help="height of the higher fingers over the string (default: the "
-                        "performer's, 20; the sets of the shipped model: 13)")
+                        "performer's, 20; the sets of stages 1-3: 13)")
     p.add_argument("--sdf", choices=("auto", "warp", "grid"), default="auto",
                    help="cello distances: the cached grid SDF (auto: the shipped model's "
                         "sets) or exact warp queries (CPU)")

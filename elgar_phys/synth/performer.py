@@ -255,9 +255,9 @@ class PerformerConfig:
     # Cello distances: "grid" (cached grid SDF, trilinear in torch on the solve's device) or
     # "warp" (exact mesh queries, linearised between refreshes; CPU). "auto" is the grid on
     # every device: both play the references equally well, but into different poses of the
-    # redundant joints, and a model fits the one it was trained on (the shipped one, built on
-    # GPUs, the grid): the shipped model's diffusion loss on the same five held-out pieces is
-    # 0.055 on grid-built motions and 0.167 on warp-built ones (scripts/set_loss.py).
+    # redundant joints, and a model fits the one it was trained on (the shipped ones, built on
+    # GPUs, the grid): stage 4's diffusion loss on the same five held-out pieces is 0.055 on
+    # grid-built motions and 0.167 on warp-built ones (scripts/set_loss.py).
     sdf: str = "auto"
     progress: bool = False
 

@@ -7,21 +7,24 @@
 # GPU_TESTS=1 (GPU_TEST_FILES), INIT=CHECKPOINT (a new run starts from its weights, e.g.
 # elgar_phys/data/default_model), SEED (the synthetic set's seed), LR, HOVER_MM (the
 # performer's finger hover; 13 for the sets of stages 1-3), W_HAND (the HICL weight; an ABL entry
-# LOSSES:W, e.g. "hicl_bicl:4 hicl_bicl:8", gives one run its own, in runs/LOSSES_wW).
+# LOSSES:W, e.g. "hicl_bicl:4 hicl_bicl:8", gives one run its own, in runs/LOSSES_wW;
+# LOSSES:W:WB also sets the BICL weight, in runs/LOSSES_wW_bWB).
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
 if [ "${BENCH:-0}" = 1 ]; then  # the bench compares graph replay on/off and runs the GPU tests
   GPU_TESTS=${GPU_TESTS:-1}; BENCH_S=$(( ${BENCH_S:-0} > 150 ? ${BENCH_S:-0} : 150 ))
 fi
-run_name() { case $1 in *:*) echo ${1%%:*}_w${1#*:};; *) echo $1;; esac; }
-train_one() {  # ablation[:w_hand] out seconds steps
-  local losses=${1%%:*} w=$W_HAND; case $1 in *:*) w=${1#*:};; esac
+run_name() {  # LOSSES[:W[:WB]] -> LOSSES[_wW[_bWB]]
+  local IFS=:; set -- $1; echo $1${2:+_w$2}${3:+_b$3}
+}
+train_one() {  # ablation[:w_hand[:w_bow]] out seconds steps
+  local IFS=: losses w wb; read -r losses w wb <<< "$1"; IFS=' '; w=${w:-$W_HAND}
   python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $losses \
     --batch-size $B --steps $4 --lr ${LR:-4e-4} --warmup-steps 300 --ema-decay 0.999 \
     --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \
     --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress \
-    ${INIT:+--init-from $INIT} ${w:+--w-hand $w}
+    ${INIT:+--init-from $INIT} ${w:+--w-hand $w} ${wb:+--w-bow $wb}
 }
 left=$(( ${SYNTH_END:-$((END - 60))} - $(elapsed) ))
 if [ $left -gt 20 ]; then

@@ -12,9 +12,12 @@
 #   scripts/train_default.sh hover20-data  # the 1.25-h set of stage 4 (seed 4, 20-mm finger hover)
 #   scripts/train_default.sh stage4      # 3400 steps on the hover20 set from stage 3's weights
 #   scripts/train_default.sh stage5-data # the 1-h set of stage 5 (seed 5, 20-mm hover, grid SDF)
-#   scripts/train_default.sh shipped     # stage 5, the shipped model: 3000 steps on the stage-5
-#                                        # set from stage 4's weights, hand weight 8, exported
-#                                        # into the package
+#   scripts/train_default.sh stage5      # 3000 steps on the stage-5 set from stage 4's weights,
+#                                        # hand weight 8
+#   scripts/train_default.sh stage6-data # the 1-h set of stage 6 (seed 8, 20-mm hover, grid SDF)
+#   scripts/train_default.sh shipped     # stage 6, the shipped model: 7000 steps on the stage-6
+#                                        # set from stage 5's weights, hand weight 8, bow weight
+#                                        # 2, exported into the package
 #   scripts/train_default.sh data        # synthetic dataset into $DATA (GPU performer)
 #   scripts/train_default.sh default     # compact on the full schedule (90k steps) -> runs/default
 #   scripts/train_default.sh export      # runs/$RUN/final (RUN=default) -> elgar_phys/data/default_model
@@ -27,7 +30,7 @@
 # the plan moves the left hand through rests over 0.2 s rather than in one frame, and the
 # performer's default finger hover is 20 mm (their lines pin 13). To rebuild them exactly, run
 # those lines from a checkout of 44f5970. Stage 4's set (hover20-data) was built by this
-# code's performer with the grid SDF, as every GPU build is; so was stage 5's.
+# code's performer with the grid SDF, as every GPU build is; so were stages 5 and 6's.
 #
 # Every training command resumes exactly from its run folder's latest checkpoint when run
 # again, so a run can be split over several sessions: STOP_AT=<step> or TIME_LIMIT=<seconds>
@@ -48,6 +51,8 @@ STAGE1=${STAGE1:-runs/stage1/final}  # stage 1's export (see "stage1")
 STAGE2=${STAGE2:-runs/stage2/final}  # stage 2's export (see "stage2")
 STAGE3=${STAGE3:-runs/stage3/final}  # stage 3's export (see "stage3")
 STAGE4=${STAGE4:-runs/stage4/final}  # stage 4's export (see "stage4")
+STAGE5=${STAGE5:-runs/stage5/final}  # stage 5's export (see "stage5")
+STAGE6_DATA=${STAGE6_DATA:-data/synth1h_stage6}  # stage 6's 1-hour set
 STEPS=${STEPS:-90000}            # ELGAR: 90k steps at batch 64
 BATCH=${BATCH:-64}               # global batch, split over the GPUs (must divide by NGPU)
 NGPU=${NGPU:-$( (nvidia-smi -L 2>/dev/null || true) | wc -l)}
@@ -147,14 +152,30 @@ case "${1:-}" in
         "$BIN/elgar-phys" synth --out "$STAGE5_DATA" --hours 1 --seed 5 --device cuda \
             --jobs 15 --batch-frames 72000 --clip-seconds 30
         ;;
-    shipped)
+    stage5)
         # Stage 4's weights, HICL weighted 8 rather than 1, AdamW at 3e-4 with 300 warmup
         # steps on a 3000-step cosine to 3e-5, on one H200 in the rest of the call that built
-        # the set (about 160 s, 1500 samples/s).
+        # the set (about 160 s, 1500 samples/s). It was the shipped model of commit 6233868;
+        # its weights:
+        #   mkdir -p runs/stage5/final && for f in config.json ema.safetensors; do
+        #     git show 6233868:elgar_phys/data/default_model/$f > runs/stage5/final/$f; done
         TRAIN_DATA=$STAGE5_DATA LR=3e-4 \
-            short_train hicl_bicl runs/shipped 3000 --init-from "$STAGE4" --w-hand 8
+            short_train hicl_bicl runs/stage5 3000 --init-from "$STAGE4" --w-hand 8
+        ;;
+    stage6-data)
+        # 120 clips of 30 s, both voices, 20-mm hover; 207 s on one H100 (solves of 80 and
+        # 40 clips). Its manifest's sha256 begins 008f0759.
+        "$BIN/elgar-phys" synth --out "$STAGE6_DATA" --hours 1 --seed 8 --device cuda \
+            --jobs 15 --batch-frames 72000 --clip-seconds 30
+        ;;
+    shipped)
+        # Stage 5's weights, HICL weighted 8 and BICL 2, AdamW at 3e-4 with 300 warmup steps
+        # on a 7000-step cosine to 3e-5, on one H100 beside a BICL-4 twin (about 500 s,
+        # 1220 samples/s each).
+        TRAIN_DATA=$STAGE6_DATA LR=3e-4 \
+            short_train hicl_bicl runs/shipped 7000 --init-from "$STAGE5" --w-hand 8 --w-bow 2
         rm -rf elgar_phys/data/default_model
-        "$BIN/python" -m elgar_phys.checkpoint export runs/shipped/checkpoints/step_0003000 \
+        "$BIN/python" -m elgar_phys.checkpoint export runs/shipped/checkpoints/step_0007000 \
             elgar_phys/data/default_model
         ;;
     data)
@@ -199,7 +220,7 @@ case "${1:-}" in
         train paper paper hicl_bicl  # the full loss set is the paper run itself
         ;;
     *)
-        sed -n '2,24p' "$0"
+        sed -n '2,27p' "$0"
         exit 2
         ;;
 esac

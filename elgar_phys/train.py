@@ -96,7 +96,8 @@ class TrainConfig:
     # few minutes has stats of its own, and the model would first have to relearn its scale).
     init_stats: bool = False
     stop_at: int | None = None  # end this process at this step (scheduled stop; resume later)
-    time_limit_s: float | None = None  # end this process (with a checkpoint) after this long
+    time_limit_s: float | None = None  # end this process (with a checkpoint) this long after it
+    # began: start-up (loading the set, building the model) counts, so a call's budget holds
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -673,8 +674,9 @@ class StopRequest:
     """A wall-clock budget and SIGTERM (preemption, torchrun shutting down): either ends the
     run at the next check with a checkpoint. Ranks agree through an all-reduce of the flag."""
 
-    def __init__(self, time_limit_s: float | None):
-        self.deadline = None if time_limit_s is None else time.monotonic() + time_limit_s
+    def __init__(self, time_limit_s: float | None, started: float | None = None):
+        started = time.monotonic() if started is None else started  # a time.monotonic()
+        self.deadline = None if time_limit_s is None else started + time_limit_s
         self.signalled = False
         self._previous = None
         try:
@@ -720,6 +722,7 @@ def train(config: TrainConfig) -> TrainResult:
 def _train(config: TrainConfig, dist_info: Distributed) -> TrainResult:
     from torch.nn.parallel import DistributedDataParallel
 
+    started = time.monotonic()
     out = Path(config.out)
     if dist_info.device.type == "cuda":
         torch.backends.cuda.matmul.allow_tf32 = True
@@ -750,7 +753,7 @@ def _train(config: TrainConfig, dist_info: Distributed) -> TrainResult:
     stop = min(config.steps, config.stop_at if config.stop_at is not None else config.steps)
     last_ckpt = start
     bar = _progress(config, dist_info, step)
-    stop_request = StopRequest(config.time_limit_s)
+    stop_request = StopRequest(config.time_limit_s, started)
     check_every = max(1, min(10, config.log_every))
     model.train()
     try:

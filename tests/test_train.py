@@ -24,6 +24,7 @@ from elgar_phys.errors import UsageError
 from elgar_phys.train import (
     Distributed,
     GlobalBatchSampler,
+    StopRequest,
     TrainConfig,
     latest_checkpoint,
     loss_weights_for,
@@ -146,6 +147,15 @@ def test_time_limit_ends_the_process_with_a_checkpoint(data, tmp_path):
     assert result.step == 1 and result.final is None
     assert latest_checkpoint(tmp_path / "r").name == "step_0000001"
     assert train(_config(data, tmp_path / "r", steps=2, val_every=100)).step == 2
+
+
+def test_the_time_limit_counts_the_start_up():
+    single, began = Distributed(), time.monotonic()
+    late, fresh = StopRequest(60.0, started=began - 61.0), StopRequest(60.0, started=began)
+    fresh.restore()
+    late.restore()
+    assert late.requested(single)  # 61 s of start-up used the budget up
+    assert not fresh.requested(single)
 
 
 def test_a_new_run_starts_from_an_exported_model(data, tmp_path):

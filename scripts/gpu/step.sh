@@ -16,10 +16,10 @@ if [ "${BENCH:-0}" = 1 ]; then  # the bench compares graph replay on/off and run
   GPU_TESTS=${GPU_TESTS:-1}; BENCH_S=$(( ${BENCH_S:-0} > 150 ? ${BENCH_S:-0} : 150 ))
 fi
 run_name() {  # LOSSES[:W[:WB]] -> LOSSES[_wW[_bWB]]
-  local IFS=:; set -- $1; echo $1${2:+_w$2}${3:+_b$3}
+  local losses w wb; IFS=: read -r losses w wb <<< "$1"; echo $losses${w:+_w$w}${wb:+_b$wb}
 }
 train_one() {  # ablation[:w_hand[:w_bow]] out seconds steps
-  local IFS=: losses w wb; read -r losses w wb <<< "$1"; IFS=' '; w=${w:-$W_HAND}
+  local losses w wb; IFS=: read -r losses w wb <<< "$1"; w=${w:-$W_HAND}
   python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $losses \
     --batch-size $B --steps $4 --lr ${LR:-4e-4} --warmup-steps 300 --ema-decay 0.999 \
     --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \

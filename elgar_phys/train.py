@@ -99,6 +99,9 @@ class TrainConfig:
     time_limit_s: float | None = None  # end this process (with a checkpoint) this long after it
     # began: start-up (loading the set, building the model) counts, so a call's budget holds
     progress: bool = True
+    # torch.compile the denoiser's training forward (and its backward): the first steps pay
+    # the compile; the same arithmetic to rounding, so a run may resume with it on or off.
+    compile: bool = False
 
     def __post_init__(self) -> None:
         self.betas = tuple(float(b) for b in self.betas)  # type: ignore[assignment]
@@ -744,6 +747,8 @@ def _train(config: TrainConfig, dist_info: Distributed) -> TrainResult:
         model = DistributedDataParallel(
             s.model, device_ids=[dist_info.device.index] if dist_info.device.type == "cuda"
             else None, find_unused_parameters=True)
+    if config.compile:
+        model = torch.compile(model)  # checkpoints and the EMA keep reading s.model
     sampler = GlobalBatchSampler(s.train_set, config.batch_size, dist_info.world,
                                  dist_info.rank, config.seed)
     loader_gen = torch.Generator()
@@ -913,6 +918,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="SECONDS", help="end this process after this long, with a "
                         "checkpoint (resume later with the same command)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--compile", action="store_true",
+                        help="torch.compile the denoiser for training (the first steps compile)")
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:

@@ -158,6 +158,23 @@ def test_the_time_limit_counts_the_start_up():
     assert not fresh.requested(single)
 
 
+def test_a_compiled_run_trains_the_same_weights(data, tmp_path):
+    eager = train(_config(data, tmp_path / "eager", steps=3, val_every=100))
+    compiled = train(_config(data, tmp_path / "compiled", steps=3, val_every=100,
+                             compile=True))
+    losses = [[x["total"] for x in _log(tmp_path / run)] for run in ("eager", "compiled")]
+    np.testing.assert_allclose(losses[1], losses[0], rtol=1e-4)
+    want, got = _state(eager.last_checkpoint), _state(compiled.last_checkpoint)
+    # Saved from the module, not the wrapper. Adam's first steps move a weight of near-zero
+    # gradient by a whole step whatever its sign, so rounding flips a few such weights: the
+    # runs agree as a whole, not weight by weight (0.03 % of the weights' norm apart, where
+    # 3 steps move them 0.2 %).
+    for name in (ckpt.MODEL_FILE, ckpt.EMA_FILE):
+        assert want[name].keys() == got[name].keys()
+        flat = [torch.cat([d[k].flatten() for k in sorted(d)]) for d in (want[name], got[name])]
+        assert (flat[1] - flat[0]).norm() < 1e-3 * flat[0].norm()
+
+
 def test_a_new_run_starts_from_an_exported_model(data, tmp_path):
     first = train(_config(data, tmp_path / "a", steps=2, val_every=100))
     exported = ckpt.load_checkpoint(first.final).denoiser.state_dict()
@@ -322,3 +339,24 @@ def test_window_pitch_script_samples_every_window_of_a_set(data, tmp_path):
     assert n == 12
     assert {"val_fcd_mm", "val_bsd_mm", "val_implied_pitch_accuracy"} <= set(metrics)
     assert 0.0 <= metrics["val_implied_pitch_accuracy"] <= 1.0
+
+
+def test_bench_train_script_times_the_steady_steps(tmp_path, capsys, monkeypatch):
+    """scripts/bench_train.py: the rate leaves the first (compiling) steps out and counts
+    the loader's wait; one mode end to end on a set of 150-frame windows."""
+    script = load_script("bench_train")
+    log = tmp_path / "log.jsonl"
+    rows = [{"split": "train", "step": 10, "samples_per_s": 1.0, "wait_fraction": 0.0},
+            {"split": "val", "step": 20, "samples_per_s": 9.0},
+            {"split": "train", "step": 20, "samples_per_s": 80.0, "wait_fraction": 0.5},
+            {"split": "train", "step": 30, "samples_per_s": 160.0, "wait_fraction": 0.5}]
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert script.steady_steps_per_s(log, warm=10, batch=4) == pytest.approx(15.0)
+    data = make_dataset(tmp_path / "data", clips=3, frames=180)
+    monkeypatch.setattr(sys, "argv", ["bench_train", "--data", str(data), "--config", "tiny",
+                                      "--batch-size", "2", "--steps", "4", "--warm", "2",
+                                      "--log-every", "1", "--num-workers", "0",
+                                      "--device", "cpu", "--modes", "eager"])
+    script.main()
+    row = [x for x in capsys.readouterr().out.splitlines() if x.startswith("| eager |")]
+    assert len(row) == 1 and float(row[0].split("|")[2]) > 0

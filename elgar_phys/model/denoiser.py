@@ -302,7 +302,9 @@ class Denoiser(nn.Module):
         pos = sinusoidal_embedding(torch.arange(T, device=audio.device), w)
         null_tokens = (self.null_token + pos.to(self.null_token.dtype))[None].expand(B, T, w)
         null_pooled = self.null_pooled.expand(B, w)
-        if drop is not None and bool(drop.all()):  # the null condition only: skip the encoder
+        # The null condition only (CFG's unconditional half): skip the encoder. Compiled
+        # training goes without the shortcut, whose host read would split the graph.
+        if drop is not None and not torch.compiler.is_compiling() and bool(drop.all()):
             return EncodedAudio(null_tokens, null_pooled)
         tokens = self.audio_encoder(audio)
         pooled = self.pool_proj(tokens.mean(1))

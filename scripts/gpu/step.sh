@@ -8,7 +8,7 @@
 # elgar_phys/data/default_model), SEED (the synthetic set's seed), LR, HOVER_MM (the
 # performer's finger hover; 13 for the sets of stages 1-3), W_HAND (the HICL weight; an ABL entry
 # LOSSES:W, e.g. "hicl_bicl:4 hicl_bicl:8", gives one run its own, in runs/LOSSES_wW;
-# LOSSES:W:WB also sets the BICL weight, in runs/LOSSES_wW_bWB).
+# LOSSES:W:WB also sets the BICL weight, in runs/LOSSES_wW_bWB), COMPILE=1 (train --compile).
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
@@ -24,7 +24,7 @@ train_one() {  # ablation[:w_hand[:w_bow]] out seconds steps
     --batch-size $B --steps $4 --lr ${LR:-4e-4} --warmup-steps 300 --ema-decay 0.999 \
     --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \
     --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress \
-    ${INIT:+--init-from $INIT} ${w:+--w-hand $w} ${wb:+--w-bow $wb}
+    ${INIT:+--init-from $INIT} ${w:+--w-hand $w} ${wb:+--w-bow $wb} ${COMPILE:+--compile}
 }
 left=$(( ${SYNTH_END:-$((END - 60))} - $(elapsed) ))
 if [ $left -gt 20 ]; then

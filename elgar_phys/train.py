@@ -96,8 +96,9 @@ class TrainConfig:
     # few minutes has stats of its own, and the model would first have to relearn its scale).
     init_stats: bool = False
     stop_at: int | None = None  # end this process at this step (scheduled stop; resume later)
-    time_limit_s: float | None = None  # end this process (with a checkpoint) this long after it
-    # began: start-up (loading the set, building the model) counts, so a call's budget holds
+    # End this process (with a checkpoint) this long after it began. Start-up (loading the
+    # set, building the model) counts, so a call of fixed length keeps to its budget.
+    time_limit_s: float | None = None
     progress: bool = True
     # torch.compile the denoiser's training forward (and its backward): the first steps pay
     # the compile; the same arithmetic to rounding, so a run may resume with it on or off.
@@ -556,6 +557,12 @@ class JsonLog:
         if self.enabled:
             with open(self.path, "a") as f:
                 f.write(json.dumps(record, sort_keys=True) + "\n")
+
+
+def wall_steps_per_s(record: dict, batch_size: int) -> float:
+    """Wall-clock steps per second of a train log line: its samples_per_s counts the steps'
+    own time, its wait_fraction the rest of the window (loading, logging, saving)."""
+    return record["samples_per_s"] * (1.0 - record.get("wait_fraction", 0.0)) / batch_size
 
 
 def reduce_mean(values: dict[str, torch.Tensor], dist_info: Distributed) -> dict[str, float]:

@@ -20,14 +20,13 @@ from pathlib import Path
 
 import torch
 
-from elgar_phys.train import TrainConfig, train
+from elgar_phys.train import TrainConfig, train, wall_steps_per_s
 
 
 def steady_steps_per_s(log: Path, warm: int, batch: int) -> float:
     rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
-    rows = [x for x in rows if x.get("split") == "train" and x["step"] > warm]
-    # samples_per_s counts the steps' own time; wait_fraction is the rest of the window.
-    rates = [x["samples_per_s"] * (1.0 - x.get("wait_fraction", 0.0)) / batch for x in rows]
+    rates = [wall_steps_per_s(x, batch) for x in rows
+             if x.get("split") == "train" and x["step"] > warm]
     return sum(rates) / len(rates) if rates else float("nan")
 
 

@@ -43,12 +43,10 @@ if [ -f $DATA/manifest.json ] && [ ! -f $W/steps ]; then
   wait; tail -2 $W/probe_hicl_bicl.log
   python3 - > $W/steps <<'PY'
 import json, os
+from elgar_phys.train import wall_steps_per_s
 rows = [json.loads(x) for x in open(os.environ["W"] + "/probe_hicl_bicl/log.jsonl") if x.strip()]
 rows = [x for x in rows if x.get("split") == "train"]
-# wall-clock steps: samples_per_s counts step time only, wait_fraction the rest (loader, saves)
-last = rows[-1] if rows else {}
-steps_per_s = (last["samples_per_s"] * (1 - last.get("wait_fraction", 0.0))
-               / int(os.environ.get("BATCH", "64"))) if rows else 3.0
+steps_per_s = wall_steps_per_s(rows[-1], int(os.environ.get("BATCH", "64"))) if rows else 3.0
 print(max(1000, int(steps_per_s * float(os.environ.get("TRAIN_S", "800")))))
 PY
   echo "probe: $(tail -1 $W/probe_hicl_bicl/log.jsonl | cut -c1-200); STEPS=$(cat $W/steps) at $(elapsed)s"

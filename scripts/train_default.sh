@@ -15,8 +15,11 @@
 #   scripts/train_default.sh stage5      # 3000 steps on the stage-5 set from stage 4's weights,
 #                                        # hand weight 8
 #   scripts/train_default.sh stage6-data # the 1-h set of stage 6 (seed 8, 20-mm hover, grid SDF)
-#   scripts/train_default.sh shipped     # stage 6, the shipped model: 7000 steps on the stage-6
-#                                        # set from stage 5's weights, hand weight 8, bow weight
+#   scripts/train_default.sh stage6      # 7000 steps on the stage-6 set from stage 5's weights,
+#                                        # hand weight 8, bow weight 2
+#   scripts/train_default.sh stage7-data # the 2-h set of stage 7 (seed 10, 20-mm hover, grid SDF)
+#   scripts/train_default.sh shipped     # stage 7, the shipped model: 12000 steps on the stage-7
+#                                        # set from stage 6's weights, hand weight 8, bow weight
 #                                        # 2, exported into the package
 #   scripts/train_default.sh data        # synthetic dataset into $DATA (GPU performer)
 #   scripts/train_default.sh default     # compact on the full schedule (90k steps) -> runs/default
@@ -30,7 +33,7 @@
 # the plan moves the left hand through rests over 0.2 s rather than in one frame, and the
 # performer's default finger hover is 20 mm (their lines pin 13). To rebuild them exactly, run
 # those lines from a checkout of 44f5970. Stage 4's set (hover20-data) was built by this
-# code's performer with the grid SDF, as every GPU build is; so were stages 5 and 6's.
+# code's performer with the grid SDF, as every GPU build is; so were those of stages 5-7.
 #
 # Every training command resumes exactly from its run folder's latest checkpoint when run
 # again, so a run can be split over several sessions: STOP_AT=<step> or TIME_LIMIT=<seconds>
@@ -53,6 +56,8 @@ STAGE3=${STAGE3:-runs/stage3/final}  # stage 3's export (see "stage3")
 STAGE4=${STAGE4:-runs/stage4/final}  # stage 4's export (see "stage4")
 STAGE5=${STAGE5:-runs/stage5/final}  # stage 5's export (see "stage5")
 STAGE6_DATA=${STAGE6_DATA:-data/synth1h_stage6}  # stage 6's 1-hour set
+STAGE6=${STAGE6:-runs/stage6/final}  # stage 6's export (see "stage6")
+STAGE7_DATA=${STAGE7_DATA:-data/synth2h_stage7}  # stage 7's 2-hour set
 STEPS=${STEPS:-90000}            # ELGAR: 90k steps at batch 64
 BATCH=${BATCH:-64}               # global batch, split over the GPUs (must divide by NGPU)
 NGPU=${NGPU:-$( (nvidia-smi -L 2>/dev/null || true) | wc -l)}
@@ -82,12 +87,16 @@ short_train() {  # ABLATION OUT STEPS [ARGS]: compact (width 192), batch 64, on 
         "${@:4}" $STOP $LIMIT
 }
 
+gpu_set() {  # OUT HOURS SEED [ARGS]: a set built on one GPU with 15 jobs, 80 clips per solve
+    "$BIN/elgar-phys" synth --out "$1" --hours "$2" --seed "$3" --device cuda \
+        --jobs 15 --batch-frames 72000 --clip-seconds 30 "${@:4}"
+}
+
 case "${1:-}" in
     short-data)
         # 240 clips of 30 s; 290 s on one H200 with 16 cores, 80 clips per solve (the solve
         # is bound by kernel launches: 14 clips took 45 s, 80 clips 86 s).
-        "$BIN/elgar-phys" synth --out "$SHORT_DATA" --hours 2 --seed 0 --device cuda \
-            --jobs 15 --batch-frames 72000 --clip-seconds 30 --hover-mm 13
+        gpu_set "$SHORT_DATA" 2 0 --hover-mm 13
         ;;
     short)
         for ablation in no_icl hicl hicl_bicl; do
@@ -108,8 +117,7 @@ case "${1:-}" in
     polarity-data)
         # 300 clips of 30 s with the bow-following polarity in both voices; 397 s on one H200,
         # about 560 s on one H100 (stage 3's copy, built there again: the same manifest).
-        "$BIN/elgar-phys" synth --out "$POLARITY_DATA" --hours 2.5 --seed 3 --device cuda \
-            --jobs 15 --batch-frames 72000 --clip-seconds 30 --hover-mm 13
+        gpu_set "$POLARITY_DATA" 2.5 3 --hover-mm 13
         ;;
     stage2)
         # Stage 1's weights with two zero input columns for the polarity (train --init-from),
@@ -134,8 +142,7 @@ case "${1:-}" in
     hover20-data)
         # 150 clips of 30 s, both voices, the higher fingers 20 mm over the string; 231 s on
         # one H200 (two solves of 80 and 70 clips).
-        "$BIN/elgar-phys" synth --out "$HOVER20_DATA" --hours 1.25 --seed 4 --device cuda \
-            --jobs 15 --batch-frames 72000 --clip-seconds 30 --hover-mm 20
+        gpu_set "$HOVER20_DATA" 1.25 4 --hover-mm 20
         ;;
     stage4)
         # Stage 3's weights, AdamW at 3e-4 with 300 warmup steps on a 3400-step cosine to
@@ -149,8 +156,7 @@ case "${1:-}" in
     stage5-data)
         # 120 clips of 30 s, both voices, 20-mm hover; 196 s on one H200 (solves of 80 and
         # 40 clips).
-        "$BIN/elgar-phys" synth --out "$STAGE5_DATA" --hours 1 --seed 5 --device cuda \
-            --jobs 15 --batch-frames 72000 --clip-seconds 30
+        gpu_set "$STAGE5_DATA" 1 5
         ;;
     stage5)
         # Stage 4's weights, HICL weighted 8 rather than 1, AdamW at 3e-4 with 300 warmup
@@ -165,17 +171,30 @@ case "${1:-}" in
     stage6-data)
         # 120 clips of 30 s, both voices, 20-mm hover; 207 s on one H100 (solves of 80 and
         # 40 clips). Its manifest's sha256 begins 008f0759.
-        "$BIN/elgar-phys" synth --out "$STAGE6_DATA" --hours 1 --seed 8 --device cuda \
-            --jobs 15 --batch-frames 72000 --clip-seconds 30
+        gpu_set "$STAGE6_DATA" 1 8
         ;;
-    shipped)
+    stage6)
         # Stage 5's weights, HICL weighted 8 and BICL 2, AdamW at 3e-4 with 300 warmup steps
         # on a 7000-step cosine to 3e-5, on one H100 beside a BICL-4 twin (about 500 s,
-        # 1220 samples/s each).
+        # 1220 samples/s each). It was the shipped model of commit aa74751; its weights:
+        #   mkdir -p runs/stage6/final && for f in config.json ema.safetensors; do
+        #     git show aa74751:elgar_phys/data/default_model/$f > runs/stage6/final/$f; done
         TRAIN_DATA=$STAGE6_DATA LR=3e-4 \
-            short_train hicl_bicl runs/shipped 7000 --init-from "$STAGE5" --w-hand 8 --w-bow 2
+            short_train hicl_bicl runs/stage6 7000 --init-from "$STAGE5" --w-hand 8 --w-bow 2
+        ;;
+    stage7-data)
+        # 240 clips of 30 s, both voices, 20-mm hover; 372 s on one H200 (three solves of 80
+        # clips). Its manifest's sha256 begins a56723b5.
+        gpu_set "$STAGE7_DATA" 2 10
+        ;;
+    shipped)
+        # Stage 6's weights, HICL weighted 8 and BICL 2, AdamW at 3e-4 with 300 warmup steps
+        # on a 12000-step cosine to 3e-5, alone on one H200 over two calls (7230 steps, then
+        # the other 4770 resumed from the last checkpoint; about 14 steps/s, 900 samples/s).
+        TRAIN_DATA=$STAGE7_DATA LR=3e-4 \
+            short_train hicl_bicl runs/shipped 12000 --init-from "$STAGE6" --w-hand 8 --w-bow 2
         rm -rf elgar_phys/data/default_model
-        "$BIN/python" -m elgar_phys.checkpoint export runs/shipped/checkpoints/step_0007000 \
+        "$BIN/python" -m elgar_phys.checkpoint export runs/shipped/checkpoints/step_0012000 \
             elgar_phys/data/default_model
         ;;
     data)
@@ -220,7 +239,7 @@ case "${1:-}" in
         train paper paper hicl_bicl  # the full loss set is the paper run itself
         ;;
     *)
-        sed -n '2,27p' "$0"
+        sed -n '2,30p' "$0"
         exit 2
         ;;
 esac

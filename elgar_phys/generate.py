@@ -25,6 +25,7 @@ import torch
 from elgar_phys.checkpoint import CheckpointError, LoadedModel, load_checkpoint
 from elgar_phys.errors import UsageError
 from elgar_phys.guidance import GuidanceConfig
+from elgar_phys.model.diffusion import GUIDANCE
 from elgar_phys.motion import Motion
 
 MODELS_ENV = "ELGAR_PHYS_MODELS"  # folder of named trained models (--config NAME)
@@ -38,7 +39,7 @@ OVERLAP_FRAMES = 120  # 4 s of each 5-s window shared with the next (ELGAR, long
 @dataclass(frozen=True)
 class GenerateConfig:
     seed: int = 0
-    guidance: float = 2.0  # classifier-free guidance weight w
+    guidance: float = GUIDANCE  # classifier-free guidance weight w
     steps: int = 50  # DDIM steps
     overlap: int = OVERLAP_FRAMES
     device: str = "cpu"
@@ -281,7 +282,7 @@ class Generation:
 
 def generate(audio: str | Path | None = None, features: str | Path | np.ndarray | None = None,
              checkpoint: LoadedModel | str | Path | None = None, seed: int = 0,
-             guidance: float = 2.0, steps: int = 50, device: str = "cpu",
+             guidance: float = GUIDANCE, steps: int = 50, device: str = "cpu",
              refine: bool = False, overlap: int = OVERLAP_FRAMES,
              warn: Callable[[str], None] | None = None, repair: bool = True) -> Motion:
     """Motion for a recording (the shipped demo when neither `audio` nor `features` is given).

@@ -140,6 +140,8 @@ def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str
 
 
 def main() -> None:
+    from elgar_phys.model.diffusion import GUIDANCE
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--lengths", type=float, nargs="+", default=[10, 60, 180])
     parser.add_argument("--devices", nargs="+", default=None, help="default: cpu (+ cuda)")
@@ -148,7 +150,7 @@ def main() -> None:
     parser.add_argument("--cuda-config", default="paper")
     parser.add_argument("--checkpoint", default=None, help="benchmark this checkpoint instead")
     parser.add_argument("--steps", type=int, default=50)
-    parser.add_argument("--guidance", type=float, default=2.0)
+    parser.add_argument("--guidance", type=float, default=GUIDANCE)
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     parser.add_argument("--json", type=Path, default=None, help="also write the rows here")
     parser.add_argument("--one", type=float, default=None, help=argparse.SUPPRESS)

@@ -21,7 +21,7 @@ import torch
 
 from elgar_phys.features import FeatureSpec
 from elgar_phys.model.denoiser import Denoiser, DenoiserConfig, count_parameters
-from elgar_phys.model.diffusion import Diffusion
+from elgar_phys.model.diffusion import GUIDANCE, Diffusion
 from elgar_phys.model.longform import sample_long
 
 
@@ -30,7 +30,7 @@ def main() -> None:
     ap.add_argument("--config", default="compact")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--steps", type=int, default=50)
-    ap.add_argument("--guidance", type=float, default=2.0)
+    ap.add_argument("--guidance", type=float, default=GUIDANCE)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--long", type=float, default=0.0, help="seconds of long-form audio to time")
     ap.add_argument("--device", default="cpu")

@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from elgar_phys.model.diffusion import GUIDANCE
+
 COLUMNS = (("FCD mm", "fcd_mm", 1e0), ("BSD mm", "bsd_mm", 1e0), ("BF1", "bf1", 1e0),
            ("BCS", "bcs", 1e0), ("implied pitch %", "implied_pitch_accuracy", 1e2),
            ("string agreement %", "string_agreement", 1e2))
@@ -83,7 +85,7 @@ def main() -> None:
     parser.add_argument("--model", action="append", required=True, metavar="NAME=CHECKPOINT")
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0, help="the samples' seed")
-    parser.add_argument("--guidance", type=float, default=2.0)
+    parser.add_argument("--guidance", type=float, default=GUIDANCE)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--refine", action="store_true",

@@ -33,6 +33,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from elgar_phys.model.diffusion import GUIDANCE
+
 CAUSES = ("no finger down", "another string", "a bridge-side finger down too",
           "the right finger lifted", "no finger near the stop")
 
@@ -143,7 +145,7 @@ def main() -> None:
     parser.add_argument("--model", action="append", default=None, metavar="NAME=CHECKPOINT")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--guidance", type=float, default=2.0, help="CFG weight w")
+    parser.add_argument("--guidance", type=float, default=GUIDANCE, help="CFG weight w")
     parser.add_argument("--overlap", type=int, default=None,
                         help="frames shared by neighbouring windows (default: the sampler's)")
     parser.add_argument("--samples", type=Path, default=None,
@@ -179,7 +181,7 @@ def main() -> None:
                                       voiced_frames(targets, series, motion.num_frames))
     print_moved(ref_moved)
     tag = ("" if args.overlap is None else f"_overlap{args.overlap}") + (
-        "" if args.guidance == 2.0 else f"_w{args.guidance:g}")
+        "" if args.guidance == GUIDANCE else f"_w{args.guidance:g}")
     for spec in args.model or [f"shipped={default_model_dir()}"]:
         label, _, path = spec.rpartition("=")
         model = load_checkpoint(path, "cpu")

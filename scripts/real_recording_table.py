@@ -17,6 +17,8 @@ from pathlib import Path
 
 import torch
 
+from elgar_phys.model.diffusion import GUIDANCE
+
 ROOT = Path(__file__).resolve().parents[1]
 COLUMNS = (("FCD mm", "fcd_mm", 1.0, ".2f"), ("BSD mm", "bsd_mm", 1.0, ".2f"),
            ("BF1", "bf1", 1.0, ".2f"), ("BCS", "bcs", 1.0, ".2f"),
@@ -40,7 +42,7 @@ def main() -> None:
     parser.add_argument("--model", action="append", default=None, metavar="NAME=CHECKPOINT",
                         help="default: the shipped model")
     parser.add_argument("--refine", action="store_true")
-    parser.add_argument("--guidance", type=float, default=2.0, help="CFG weight w")
+    parser.add_argument("--guidance", type=float, default=GUIDANCE, help="CFG weight w")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0, help="the samples' seed")
     args = parser.parse_args()

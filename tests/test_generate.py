@@ -156,3 +156,11 @@ def test_demo_generation_writes_the_plain_and_the_refined_sample(tmp_path, capsy
     passed = {k: (v[0] if isinstance(v, list) else v)["passed"] for k, v in verdicts.items()}
     assert passed == {"generated": False, "refined": True}
     assert "generated FAIL, refined PASS" in capsys.readouterr().out
+
+
+def test_the_cli_and_the_library_sample_at_one_guidance_weight():
+    from elgar_phys.cli import build_parser
+    from elgar_phys.model.diffusion import GUIDANCE
+
+    args = build_parser().parse_args(["generate", "-o", "motion.npz"])
+    assert args.guidance == gen.GenerateConfig().guidance == GUIDANCE

@@ -114,7 +114,8 @@ def register(subparsers) -> None:
                    help="recording (wav, flac, ogg, mp3, ...); default: the demo")
     p.add_argument("-o", "--output", type=Path, required=True, help="motion .npz to write")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--guidance", type=float, default=2.0, help="classifier-free guidance w")
+    p.add_argument("--guidance", type=float, default=GenerateConfig.guidance,
+                   help=f"classifier-free guidance w (default {GenerateConfig.guidance:g})")
     p.add_argument("--steps", type=int, default=50, help="DDIM steps")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--config", default=None,

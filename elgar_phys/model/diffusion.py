@@ -16,6 +16,10 @@ import torch
 
 from elgar_phys.model.denoiser import Denoiser, EncodedAudio
 
+# Classifier-free guidance weight w of every sampler, CLI and script unless told otherwise: the
+# weight the shipped model is measured at (docs/model.md, Stage 7).
+GUIDANCE = 2.0
+
 # (x0_hat normalised, step index into the sampler's timesteps) -> gradient of a cost wrt x0_hat.
 X0Guidance = Callable[[torch.Tensor, int], torch.Tensor]
 # (x_t, t (B,) long) -> guided x0_hat: what one sampler step asks of the model.
@@ -136,7 +140,7 @@ class Diffusion:
         return rows if cache is None else cache(rows)
 
     def ddim_sample(self, model: Denoiser, audio: torch.Tensor, steps: int = 50,
-                    guidance: float = 2.0, eta: float = 0.0,
+                    guidance: float = GUIDANCE, eta: float = 0.0,
                     generator: torch.Generator | None = None,
                     known: torch.Tensor | None = None, known_mask: torch.Tensor | None = None,
                     x0_guidance: X0Guidance | None = None, x0_guidance_scale: float = 1.0

@@ -30,7 +30,7 @@ import torch
 
 from elgar_phys.model.cuda_graph import GraphedPredictor
 from elgar_phys.model.denoiser import Denoiser
-from elgar_phys.model.diffusion import Diffusion, X0Guidance
+from elgar_phys.model.diffusion import GUIDANCE, Diffusion, X0Guidance
 
 # (first frame of a chunk's timeline in the clip, timeline length) -> that chunk's x0 guidance
 # (None: leave the chunk unguided).
@@ -84,7 +84,7 @@ class _Timeline:
 
 
 def sample_long(model: Denoiser, diffusion: Diffusion, features: torch.Tensor,
-                window: int = 150, overlap: int = 120, steps: int = 50, guidance: float = 2.0,
+                window: int = 150, overlap: int = 120, steps: int = 50, guidance: float = GUIDANCE,
                 eta: float = 0.0, generator: torch.Generator | None = None,
                 x0_guidance: X0Guidance | None = None, x0_guidance_scale: float = 1.0,
                 chunk_windows: int = 256, batch_windows: int = 64, progress=None,

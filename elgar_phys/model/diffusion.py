@@ -16,9 +16,10 @@ import torch
 
 from elgar_phys.model.denoiser import Denoiser, EncodedAudio
 
-# Classifier-free guidance weight w of every sampler, CLI and script unless told otherwise: the
-# weight the shipped model is measured at (docs/model.md, Stage 7).
-GUIDANCE = 2.0
+# Classifier-free guidance weight w of every sampler, CLI and script unless told otherwise. 1.5
+# for the shipped model (stage 7): on the selection set it beats w 2 on every figure but the
+# deepest penetration (docs/model.md, Stage 7).
+GUIDANCE = 1.5
 
 # (x0_hat normalised, step index into the sampler's timesteps) -> gradient of a cost wrt x0_hat.
 X0Guidance = Callable[[torch.Tensor, int], torch.Tensor]

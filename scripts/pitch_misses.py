@@ -180,8 +180,9 @@ def main() -> None:
         ref_moved += right_when_moved(series["implied_pitch_hz"], series["f0_hz"],
                                       voiced_frames(targets, series, motion.num_frames))
     print_moved(ref_moved)
-    tag = ("" if args.overlap is None else f"_overlap{args.overlap}") + (
-        "" if args.guidance == GUIDANCE else f"_w{args.guidance:g}")
+    # The weight is always in a kept sample's name: the default has changed (2 -> 1.5) and a
+    # sample kept under the old default must not be read back as one of the new.
+    tag = ("" if args.overlap is None else f"_overlap{args.overlap}") + f"_w{args.guidance:g}"
     for spec in args.model or [f"shipped={default_model_dir()}"]:
         label, _, path = spec.rpartition("=")
         model = load_checkpoint(path, "cpu")

@@ -239,7 +239,7 @@ case "${1:-}" in
         train paper paper hicl_bicl  # the full loss set is the paper run itself
         ;;
     *)
-        sed -n '2,30p' "$0"
+        awk 'NR > 3 && /^#$/ {exit} NR > 1' "$0"  # the list of targets above
         exit 2
         ;;
 esac

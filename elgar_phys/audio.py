@@ -172,8 +172,14 @@ def _ffmpeg_exe(path: Path, reason: str) -> str:
         raise _undecodable(path, f"{reason}; no ffmpeg available to try") from exc
 
 
+def _ffmpeg_input(path: Path) -> list[str]:
+    """`-i` of a local file only: with `file:` and the whitelist a name such as
+    "concat:..." or "http://..." is never read as a protocol."""
+    return ["-protocol_whitelist", "file", "-i", f"file:{Path(path).resolve()}"]
+
+
 def _ffmpeg_decode_cmd(exe: str, path: Path, sr: int, codec: str) -> list[str]:
-    return [exe, "-nostdin", "-v", "error", "-i", str(path), "-vn", "-f", codec[4:],
+    return [exe, "-nostdin", "-v", "error", *_ffmpeg_input(path), "-vn", "-f", codec[4:],
             "-acodec", codec, "-ac", "1", "-ar", str(sr)]
 
 
@@ -194,7 +200,7 @@ def _read_ffmpeg(path: Path, sr: int, max_seconds: float | None,
 
 def _ffmpeg_header_duration_s(exe: str, path: Path) -> float | None:
     """The container's `Duration:` line, or None where absent or a bit-rate estimate."""
-    proc = subprocess.run([exe, "-hide_banner", "-nostdin", "-i", str(path)],
+    proc = subprocess.run([exe, "-hide_banner", "-nostdin", *_ffmpeg_input(path)],
                           capture_output=True, check=False)
     text = proc.stderr.decode("utf-8", "replace")
     found = re.search(r"Duration:\s*(\d+):(\d\d):(\d\d(?:\.\d+)?)", text)
@@ -608,21 +614,33 @@ def pitch_track(path: str | os.PathLike, config: PitchConfig | None = None,
 
 def _read_cached(file: Path, audio_hash: str) -> PitchTrack | None:
     """The cached track, or None if absent, unreadable or for other audio."""
-    try:
-        with np.load(file, allow_pickle=False) as data:
-            if str(data["audio_sha256"]) != audio_hash:
-                return None
-            return PitchTrack(data["f0_hz"], data["confidence"], data["voiced"].astype(bool),
-                              float(data["fps"]), str(data["method"]), audio_hash)
-    except (OSError, KeyError, ValueError):
+    from elgar_phys.inputs import NUMERIC, TEXT, ArraySpec, InputError, read_npz
+
+    if not file.exists():
+        return None
+    frames = ArraySpec(("T",), NUMERIC + "b")
+    specs = {"f0_hz": frames, "confidence": frames, "voiced": frames,
+             "fps": ArraySpec(scalar=True), "method": ArraySpec(kinds=TEXT, scalar=True),
+             "audio_sha256": ArraySpec(kinds=TEXT, scalar=True)}
+    try:  # a damaged cache (a killed run, a full disk) is a miss, never an error
+        data = read_npz(file, specs, "f0 cache")
+        if set(data) != set(specs) or str(data["audio_sha256"]) != audio_hash:
+            return None
+        fps = float(data["fps"])
+        if not (np.isfinite(fps) and fps > 0 and np.all(np.isfinite(data["f0_hz"]))):
+            return None
+        return PitchTrack(data["f0_hz"], data["confidence"], data["voiced"].astype(bool), fps,
+                          str(data["method"]), audio_hash)
+    except (InputError, OSError, KeyError, ValueError, TypeError):
         return None
 
 
 def _write_cached(file: Path, track: PitchTrack, audio_hash: str) -> None:
     """Atomic write (temp file + rename) so a killed run never leaves a half-written cache."""
+    from elgar_phys.atomic import atomic_open
+
     file.parent.mkdir(parents=True, exist_ok=True)
-    tmp = file.with_name(f".{file.stem}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, f0_hz=track.f0_hz, confidence=track.confidence, voiced=track.voiced,
-             fps=np.float64(track.fps), method=np.str_(track.method),
-             audio_sha256=np.str_(audio_hash))
-    os.replace(tmp, file)
+    with atomic_open(file, "wb") as f:
+        np.savez(f, f0_hz=track.f0_hz, confidence=track.confidence, voiced=track.voiced,
+                 fps=np.float64(track.fps), method=np.str_(track.method),
+                 audio_sha256=np.str_(audio_hash))

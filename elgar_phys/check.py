@@ -9,7 +9,6 @@ exact cello meshes, per pair class.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -87,10 +86,12 @@ class Thresholds:
     @classmethod
     def from_json(cls, path: str | Path, base: Thresholds | None = None) -> Thresholds:
         """The fields a JSON object sets, the others from `base` (default: the check's)."""
+        from elgar_phys.inputs import LIMITS, InputError, read_json
+
         try:
-            data = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError) as err:
-            raise ValueError(f"{path}: unreadable thresholds ({err})") from None
+            data = read_json(path, "thresholds file", LIMITS.max_small_json_bytes)
+        except InputError as err:
+            raise ValueError(f"unreadable thresholds: {err}") from None
         if not isinstance(data, dict):
             raise ValueError(f"{path}: thresholds must be a JSON object")
         known = {f.name for f in fields(cls)}
@@ -98,9 +99,12 @@ class Thresholds:
         if unknown:
             raise ValueError(f"{path}: unknown thresholds {sorted(unknown)}; "
                              f"known: {sorted(known)}")
-        bad = [k for k, v in data.items() if not isinstance(v, int | float)]
+        # NaN or a negative limit would switch a test off, so only finite numbers >= 0 count.
+        bad = [k for k, v in data.items() if isinstance(v, bool) or not isinstance(v, int | float)
+               or not 0 <= v < float("inf")]
         if bad:
-            raise ValueError(f"{path}: thresholds must be numbers: {bad}")
+            raise ValueError(f"{path}: thresholds must be numbers, finite and >= 0: "
+                             f"{sorted(bad)}")
         return replace(base or cls(), **{k: float(v) for k, v in data.items()})
 
 
@@ -429,9 +433,28 @@ def _mujoco_replay(motion: Motion, body: BodyModel, geom: CelloGeometry, fk):
         return replay(model, motion_qpos(motion, model, body=body, cello=geom, fk=fk))
 
 
+# A recording with fewer voiced frames than this holds no playable pitch (silence, noise,
+# clicks); generate takes the same share as "no playing".
+MIN_VOICED_SHARE = 0.02
+# The figures that need the recording's pitch: without it they are not measured.
+PITCH_FIGURES = ("fcd_mm", "bsd_mm", "implied_pitch_accuracy", "played_pitch_accuracy",
+                 "string_agreement", "fingertip_contact_ratio", "bow_contact_ratio")
+
+
+def pitch_unmeasured(summary: dict, num_frames: int) -> bool:
+    """Whether the targets come from a recording with no playable pitch in it."""
+    source = str(summary.get("pitch_source") or "")
+    voiced = summary.get("voiced_frames") or 0
+    return source.startswith("audio") and voiced < MIN_VOICED_SHARE * max(num_frames, 1)
+
+
 def verdict(report: CheckReport, th: Thresholds) -> list[str]:
-    """Human-readable reasons the report fails its thresholds (empty = pass)."""
+    """Human-readable reasons the report fails its thresholds (empty = pass). A check against
+    a recording with no playable pitch fails: its pitch figures were never measured."""
     fails = []
+    if pitch_unmeasured(report.summary, report.num_frames):
+        fails.append(f"no pitch measured: {report.summary.get('voiced_frames') or 0} voiced "
+                     "frames in the recording, so the pitch figures are not measured")
     for cls, s in report.classes.items():
         if s["max_mm"] > th.penetration_max_mm:
             runs = ", ".join(f"{a}-{b - 1}" for a, b in s["ranges"][:3])

@@ -19,11 +19,8 @@ unexpected keys, wrong shapes, a feature version the code no longer computes.
 from __future__ import annotations
 
 import hashlib
-import json
-import os
 import random
 import shutil
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +30,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from elgar_phys import atomic, inputs
 from elgar_phys.errors import UsageError
+from elgar_phys.inputs import InputError
 
 FORMAT_TAG = "elgar-phys-checkpoint"
 FORMAT_VERSION = 1
@@ -74,14 +73,7 @@ def sha256_file(path: str | Path) -> str:
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1, sort_keys=True)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic.write_json(path, data, indent=1, sort_keys=True)
 
 
 def _cpu_tensors(tensors: Mapping[str, torch.Tensor], dtype: torch.dtype | None = None
@@ -100,14 +92,8 @@ def save_tensors(path: Path, tensors: Mapping[str, torch.Tensor],
                  dtype: torch.dtype | None = None) -> None:
     from safetensors.torch import save_file
 
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".safetensors", dir=path.parent)
-    os.close(fd)
-    try:
-        save_file(_cpu_tensors(tensors, dtype), tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic.atomic_path(path) as tmp:
+        save_file(_cpu_tensors(tensors, dtype), str(tmp))
 
 
 def load_tensors(path: Path, device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
@@ -175,23 +161,27 @@ def save_checkpoint(directory: str | Path, model: nn.Module | None, config: Mapp
 
 
 def read_config(path: str | Path) -> dict:
-    """config.json of a checkpoint folder, checked for its format tag and version."""
+    """config.json of a checkpoint folder, checked for its format tag and version and every
+    size it would build (`check_config`) before anything is built from it."""
     path = Path(path)
     if not path.exists():
         raise CheckpointError(f"{path}: no such checkpoint")
     if not path.is_dir():
         raise CheckpointError(f"{path}: a checkpoint is a folder with {CONFIG_FILE}")
     file = path / CONFIG_FILE
-    if not file.is_file():
+    if not file.exists():
         raise CheckpointError(f"{path}: not a checkpoint (no {CONFIG_FILE})")
     try:
-        data = json.loads(file.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise CheckpointError(f"{file}: unreadable ({_one_line(err)})") from None
+        data = inputs.read_json(file, "checkpoint config")
+    except InputError as err:
+        raise CheckpointError(str(err)) from None
     if not isinstance(data, dict) or data.get("format") != FORMAT_TAG:
         raise CheckpointError(f"{file}: not an elgar-phys checkpoint")
     version = data.get("format_version")
-    if not isinstance(version, int) or version > FORMAT_VERSION:
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise CheckpointError(f"{file}: 'format_version' must be a positive integer, not "
+                              f"{inputs.shown(version)}")
+    if version > FORMAT_VERSION:
         raise CheckpointError(f"{file}: checkpoint format {version} is newer than this tool "
                               f"({FORMAT_VERSION})")
     needed = ("denoiser", "diffusion", "feature_spec", "feature_version", "motion_normalizer",
@@ -199,7 +189,169 @@ def read_config(path: str | Path) -> dict:
     missing = [k for k in needed if k not in data]
     if missing:
         raise CheckpointError(f"{file}: missing entries {missing}")
+    try:
+        check_config(data)
+    except InputError as err:
+        raise CheckpointError(f"{file}: {err}") from None
     return data
+
+
+@dataclass(frozen=True)
+class ConfigLimits:
+    """The largest model, schedule and features a checkpoint may ask for: far beyond ELGAR's
+    paper model (width 512, depth 8, 1000 diffusion steps), small enough to refuse a config
+    that would allocate gigabytes or run for hours before its weights are even compared."""
+
+    width: int = 4096
+    depth: int = 64
+    heads: int = 64
+    layers: int = 16
+    ff_mult: float = 16.0
+    window: int = 2000
+    steps: int = 100_000
+    motion_dim: int = 4096
+    audio_dim: int = 65_536
+    sample_rate: tuple[int, int] = (4000, 192_000)
+    fps: tuple[float, float] = (1.0, 1000.0)
+    n_fft: int = 1 << 16
+    n_mels: int = 1024
+    block_frames: int = 1_000_000
+
+
+CONFIG_LIMITS = ConfigLimits()
+
+
+def _section(data: dict, name: str) -> dict:
+    value = data.get(name)
+    if not isinstance(value, dict):
+        raise InputError(f"'{name}' must be an object")
+    return value
+
+
+def check_config(data: dict) -> None:
+    """InputError naming the field when a size or value of config.json is out of range (see
+    `ConfigLimits`) or the normalisation statistics do not fit the model."""
+    lim = CONFIG_LIMITS
+    num = inputs.number
+    den, dif, spec = (_section(data, k) for k in ("denoiser", "diffusion", "feature_spec"))
+    ints = {"width": lim.width, "depth": lim.depth, "heads": lim.heads, "window": lim.window,
+            "audio_layers": lim.layers, "max_steps": lim.steps, "motion_dim": lim.motion_dim,
+            "audio_dim": lim.audio_dim}
+    for key, hi in ints.items():
+        if key in den:
+            num(den[key], f"denoiser.{key}", 0 if key == "audio_layers" else 1, hi, integer=True)
+    if den.get("window", 2) < 2:
+        raise InputError("'denoiser.window' must be at least 2 frames")
+    for key in ("ff_mult", "audio_ff_mult"):
+        if key in den:
+            num(den[key], f"denoiser.{key}", 0.0, lim.ff_mult)
+            if den[key] <= 0:
+                raise InputError(f"'denoiser.{key}' must be positive")
+    if "dropout" in den:
+        num(den["dropout"], "denoiser.dropout", 0.0, 1.0)
+    if "steps" in dif:
+        num(dif["steps"], "diffusion.steps", 2, lim.steps, integer=True)
+    for key in ("cond_drop", "cosine_offset", "max_beta"):
+        if key in dif:
+            num(dif[key], f"diffusion.{key}", 0.0, 1.0)
+    for key, (lo, hi) in (("sample_rate", lim.sample_rate), ("fps", lim.fps)):
+        if key in spec:
+            num(spec[key], f"feature_spec.{key}", lo, hi, integer=key == "sample_rate")
+    for key, hi in (("n_fft", lim.n_fft), ("chroma_n_fft", lim.n_fft), ("n_mels", lim.n_mels),
+                    ("block_frames", lim.block_frames), ("precomputed_dim", lim.audio_dim),
+                    ("version", 1000)):
+        if key in spec:
+            num(spec[key], f"feature_spec.{key}", 0 if key == "precomputed_dim" else 1, hi,
+                integer=True)
+    for key in ("mel_fmin", "mel_fmax", "chroma_fmin", "chroma_fmax"):
+        if key in spec:
+            num(spec[key], f"feature_spec.{key}", 0.0, 1e6)
+    num(data["feature_version"], "feature_version", 1, 1000, integer=True)
+    for name in ("motion_normalizer", "feature_normalizer"):
+        _check_normalizer(_section(data, name), name)
+    dims = {"motion_normalizer": den.get("motion_dim"), "feature_normalizer": den.get("audio_dim")}
+    for name, want in dims.items():
+        got = len(data[name]["mean"])
+        if want is not None and got != want:
+            raise InputError(f"'{name}' holds {got} values, the denoiser has {want} channels")
+    if not isinstance(data.get("weights"), dict) or not all(
+            isinstance(k, str) and isinstance(v, str) for k, v in data["weights"].items()):
+        raise InputError("'weights' must map file names to sha256 digests")
+
+
+def _check_normalizer(d: dict, name: str) -> None:
+    for key in ("mean", "std"):
+        values = d.get(key)
+        if not isinstance(values, list) or not values or len(values) > CONFIG_LIMITS.audio_dim:
+            raise InputError(f"'{name}.{key}' must be a list of 1 to "
+                             f"{CONFIG_LIMITS.audio_dim} numbers")
+        for i, v in enumerate(values):
+            inputs.number(v, f"{name}.{key}[{i}]")
+    if len(d["mean"]) != len(d["std"]):
+        raise InputError(f"'{name}': mean and std differ in length")
+    if any(v < 0 for v in d["std"]):
+        raise InputError(f"'{name}.std' holds a negative value")
+    if "min_std" in d:
+        inputs.number(d["min_std"], f"{name}.min_std", 0.0, 1e6)
+
+
+def safetensors_shapes(file: Path) -> dict[str, tuple[int, ...]]:
+    """Tensor shapes from a safetensors header (its first 8 bytes give the header's length),
+    without reading the weights."""
+    import struct
+
+    try:
+        with open(inputs.regular_file(file, "weight file"), "rb") as f:
+            head = f.read(8)
+            if len(head) != 8:
+                raise CheckpointError(f"{file}: corrupt safetensors file (truncated header)")
+            (length,) = struct.unpack("<Q", head)
+            if length > min(100 << 20, file.stat().st_size):
+                raise CheckpointError(f"{file}: corrupt safetensors file (header length)")
+            header = inputs.parse_json(f.read(length), str(file))
+    except InputError as err:
+        raise CheckpointError(str(err)) from None
+    if not isinstance(header, dict):
+        raise CheckpointError(f"{file}: corrupt safetensors file (header)")
+    shapes = {}
+    for key, entry in header.items():
+        if key == "__metadata__":
+            continue
+        shape = entry.get("shape") if isinstance(entry, dict) else None
+        if not isinstance(shape, list) or not all(
+                isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in shape):
+            raise CheckpointError(f"{file}: corrupt safetensors file ('{key}' shape)")
+        shapes[key] = tuple(shape)
+    return shapes
+
+
+def check_weights_fit(denoiser_config: Any, file: Path) -> None:
+    """CheckpointError unless the weight file holds exactly the tensors (names and shapes) of
+    the model `denoiser_config` describes. The model is laid out on the meta device, which
+    allocates nothing, so an oversized config is refused before it costs memory."""
+    from elgar_phys.model.denoiser import Denoiser
+
+    with torch.device("meta"):
+        expected = {k: tuple(v.shape) for k, v in Denoiser(denoiser_config).state_dict().items()}
+    _check_shapes(expected, safetensors_shapes(file), file)
+
+
+def _check_shapes(expected: Mapping[str, tuple[int, ...]], got: Mapping[str, tuple[int, ...]],
+                  source: Path) -> None:
+    """CheckpointError naming the first missing, unexpected or misshapen tensor."""
+    missing = sorted(set(expected) - set(got))
+    unexpected = sorted(set(got) - set(expected))
+    if missing or unexpected:
+        parts = []
+        if missing:
+            parts.append(f"{len(missing)} missing (first {missing[0]})")
+        if unexpected:
+            parts.append(f"{len(unexpected)} unexpected (first {unexpected[0]})")
+        raise CheckpointError(f"{source}: weights do not fit the model: {', '.join(parts)}")
+    for key, want in expected.items():
+        if tuple(got[key]) != tuple(want):
+            raise CheckpointError(f"{source}: '{key}' has shape {tuple(got[key])}, the model "
+                                  f"expects {tuple(want)}")
 
 
 def verified_tensors(path: Path, config: dict, name: str, device: str | torch.device = "cpu"
@@ -216,21 +368,9 @@ def verified_tensors(path: Path, config: dict, name: str, device: str | torch.de
 
 def load_weights(module: nn.Module, tensors: Mapping[str, torch.Tensor], source: Path) -> None:
     """`load_state_dict` with one clear line for missing/unexpected keys and wrong shapes."""
-    expected = module.state_dict()
-    missing = sorted(set(expected) - set(tensors))
-    unexpected = sorted(set(tensors) - set(expected))
-    if missing or unexpected:
-        parts = []
-        if missing:
-            parts.append(f"{len(missing)} missing (first {missing[0]})")
-        if unexpected:
-            parts.append(f"{len(unexpected)} unexpected (first {unexpected[0]})")
-        raise CheckpointError(f"{source}: weights do not fit the model: {', '.join(parts)}")
-    for key, want in expected.items():
-        got = tensors[key]
-        if tuple(got.shape) != tuple(want.shape):
-            raise CheckpointError(f"{source}: '{key}' has shape {tuple(got.shape)}, the model "
-                                  f"expects {tuple(want.shape)}")
+    expected = {k: tuple(v.shape) for k, v in module.state_dict().items()}
+    _check_shapes(expected, {k: tuple(v.shape) for k, v in tensors.items()}, source)
+    for key, got in tensors.items():
         if got.is_floating_point() and not torch.isfinite(got).all():
             raise CheckpointError(f"{source}: '{key}' holds NaN or Inf")
     module.load_state_dict(dict(tensors), strict=True)
@@ -249,10 +389,12 @@ def require_feature_version(config: dict) -> None:
             f"release")
 
 
-def build_from_config(config: dict, device: str | torch.device = "cpu"):
+def build_from_config(config: dict, device: str | torch.device = "cpu",
+                      weights_file: Path | None = None):
     """(denoiser, diffusion, feature spec, motion normalizer, feature normalizer) from
     config.json, the denoiser freshly initialised on `device` (the normalizers follow their
-    input's device); CheckpointError when an entry is unusable."""
+    input's device); CheckpointError when an entry is unusable, or when `weights_file` holds
+    other tensors than the model would (checked before the model is built)."""
     from elgar_phys.features import FeatureSpec
     from elgar_phys.model.denoiser import Denoiser, DenoiserConfig
     from elgar_phys.model.diffusion import Diffusion
@@ -270,6 +412,8 @@ def build_from_config(config: dict, device: str | torch.device = "cpu"):
     if getattr(denoiser_config, "audio_dim", spec.dim) != spec.dim:
         raise CheckpointError(f"config.json: denoiser expects {denoiser_config.audio_dim} "
                               f"feature channels, the feature spec gives {spec.dim}")
+    if weights_file is not None:
+        check_weights_fit(denoiser_config, weights_file)
     denoiser = Denoiser(denoiser_config).to(device)
     return denoiser, diffusion, spec, motion_norm, feature_norm
 
@@ -296,8 +440,11 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu",
     the checkpoint has no EMA file)."""
     path = Path(path)
     config = read_config(path)
-    denoiser, diffusion, spec, motion_norm, feature_norm = build_from_config(config, device)
     name = EMA_FILE if weights == "ema" and EMA_FILE in config["weights"] else MODEL_FILE
+    if name not in config["weights"] or not (path / name).is_file():
+        raise CheckpointError(f"{path}: {name} is missing")
+    denoiser, diffusion, spec, motion_norm, feature_norm = build_from_config(
+        config, device, weights_file=path / name)
     load_weights(denoiser, verified_tensors(path, config, name, device), path / name)
     denoiser.eval()
     return LoadedModel(denoiser, diffusion, spec, motion_norm, feature_norm, config, path,
@@ -406,7 +553,11 @@ def load_rank_rng(directory: Path, rank: int,
         raise CheckpointError(f"{directory}: no random state for rank {rank} (was the run "
                               "started with another number of processes?)")
     tensors = load_tensors(state_dir / f"rng_rank{rank}.safetensors")
-    set_rng_state(tensors, json.loads(meta_file.read_text()), generators)
+    try:
+        meta = inputs.read_json(meta_file, "random state")
+    except InputError as err:
+        raise CheckpointError(str(err)) from None
+    set_rng_state(tensors, meta, generators)
 
 
 def save_training_state(directory: Path, optimizer: torch.optim.Optimizer,
@@ -426,9 +577,11 @@ def load_training_state(directory: Path, optimizer: torch.optim.Optimizer,
     if not file.is_file():
         raise CheckpointError(f"{directory}: no training state to resume from")
     try:
-        data = json.loads(file.read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise CheckpointError(f"{file}: unreadable ({_one_line(err)})") from None
+        data = inputs.read_json(file, "training state")
+    except InputError as err:
+        raise CheckpointError(str(err)) from None
+    if not isinstance(data, dict) or not isinstance(data.get("optimizer"), dict):
+        raise CheckpointError(f"{file}: not a training state")
     tensors = load_tensors(state_dir / OPTIMIZER_FILE, device)
     # Adam keeps its step counters on the CPU unless the optimizer is fused/capturable.
     tensors = {k: (v.cpu() if k.endswith("/step") else v) for k, v in tensors.items()}

@@ -9,24 +9,46 @@ from collections.abc import Callable
 from pathlib import Path
 
 from elgar_phys.errors import UsageError
+from elgar_phys.inputs import regular_file
 from elgar_phys.motion import Motion, MotionError, load_motion
+
+# The scene's offscreen framebuffer (mjcf/common.xml: offwidth, offheight).
+MAX_RENDER_SIZE = (1920, 1080)
 
 
 def _load(args: argparse.Namespace) -> Motion:
     return load_motion(args.motion, bow=getattr(args, "bow", None))
 
 
-def _check_output(out: Path, *inputs: Path | None) -> None:
+def _check_output(out: Path, *inputs: Path | None, folder: bool = False) -> None:
+    """An output path must not be an input, nor an existing folder (unless `folder`), and
+    its folder must exist."""
     for i in inputs:
         if i is not None and Path(i).exists() and out.resolve() == Path(i).resolve():
             raise UsageError(f"{out}: refusing to overwrite an input file")
-    if not out.parent.exists():
+    if out.is_dir() and not folder:
+        raise UsageError(f"{out}: is a folder, expected an output file name")
+    if out.exists() and not out.is_dir() and not out.is_file():
+        raise UsageError(f"{out}: not a regular file, refusing to write over it")
+    if not out.parent.is_dir():
         raise UsageError(f"{out.parent}: output folder does not exist")
 
 
-def _check_audio_path(audio: Path | None) -> None:
-    if audio is not None and not Path(audio).is_file():
+def _check_audio_path(audio: Path | None, decodable: bool = False) -> None:
+    """The recording must be a regular file; `decodable`: and one the decoder reads (checked
+    before minutes of rendering, not after)."""
+    if audio is None:
+        return
+    if not Path(audio).exists():
         raise UsageError(f"{audio}: no such audio file")
+    regular_file(audio, "audio file")
+    if decodable:
+        from elgar_phys.audio import AudioError, audio_duration_s
+
+        try:
+            audio_duration_s(audio)
+        except AudioError as err:
+            raise UsageError(str(err)) from None
 
 
 def _smplx_dir(args: argparse.Namespace) -> str | None:
@@ -43,7 +65,7 @@ def _smplx_dir(args: argparse.Namespace) -> str | None:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    m = _load(args)
+    m = _load(args)  # validated: gender is printable text, so it is shown as it is
     bow = "absent" if m.bow_dir is None else "present"
     print(f"{args.motion}: {m.num_frames} frames at {m.fps:g} fps ({m.duration_s:.2f} s), "
           f"gender {m.gender}, bow {bow}")
@@ -60,9 +82,13 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    _check_audio_path(args.audio)
+    for flag, value, most in (("--width", args.width, MAX_RENDER_SIZE[0]),
+                              ("--height", args.height, MAX_RENDER_SIZE[1])):
+        if not 16 <= value <= most:
+            raise UsageError(f"{flag} must be in 16..{most}, not {value}")
     out = Path(args.output)
     _check_output(out, args.motion, args.audio, args.bow)
+    _check_audio_path(args.audio, decodable=out.suffix.lower() != ".png")
     m = _load(args)
     from elgar_phys.gl import RenderingUnavailable, select_offscreen_backend
 
@@ -114,7 +140,7 @@ def _sibling_audio(motion_path: Path) -> Path | None:
 def _check_one(job: dict):
     """Check one file (runs in a worker process); returns (report | None, error | None)."""
     from elgar_phys.audio import AudioError, PitchConfig
-    from elgar_phys.check import CheckConfig, check_motion
+    from elgar_phys.check import MIN_VOICED_SHARE, CheckConfig, check_motion
     from elgar_phys.targets import overlap_warning, targets_for_motion, targets_from_audio
 
     try:
@@ -127,6 +153,10 @@ def _check_one(job: dict):
             warning = overlap_warning(job["audio"], job["motion"], targets, motion.fps)
             if warning:
                 print(warning, file=sys.stderr)
+            if targets.voiced.mean() < MIN_VOICED_SHARE:
+                print(f"warning: {job['audio']}: no playable pitch found "
+                      f"({targets.voiced.mean():.1%} voiced frames): the pitch figures are "
+                      "not measured and the check fails", file=sys.stderr)
         else:
             targets = targets_for_motion(motion)
         config = CheckConfig(with_mujoco=not job["no_mujoco"])
@@ -137,9 +167,38 @@ def _check_one(job: dict):
         return None, str(err)
 
 
+def _run_checks(jobs: list[dict], workers: int) -> list[tuple]:
+    """(report, error) per job, in order; several jobs run in worker processes.
+
+    A worker that dies (a native fault) takes its pool down; the jobs without a result then
+    run again in a process each, so the others still get their report and the one that
+    crashed is named."""
+    if workers == 1:
+        return [_check_one(j) for j in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    results: list[tuple | None] = [None] * len(jobs)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(_check_one, j) for j in jobs]
+        for i, future in enumerate(futures):
+            try:
+                results[i] = future.result()
+            except BrokenProcessPool:
+                pass
+    for i, job in enumerate(jobs):
+        if results[i] is None:
+            with ProcessPoolExecutor(max_workers=1) as alone:
+                try:
+                    results[i] = alone.submit(_check_one, job).result()
+                except BrokenProcessPool:
+                    results[i] = (None, f"{job['motion']}: the check's process crashed "
+                                        "(a fault in a native library)")
+    return results
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     import os
-    from concurrent.futures import ProcessPoolExecutor
 
     from elgar_phys.check import Thresholds
     from elgar_phys.report import format_report, plot_report, write_json
@@ -149,32 +208,36 @@ def cmd_check(args: argparse.Namespace) -> int:
         raise UsageError("--audio applies to one motion; for several, put <name>.wav beside each")
     _check_audio_path(args.audio)
     for f in (args.reference, args.thresholds):
-        if f is not None and not Path(f).is_file():
-            raise UsageError(f"{f}: no such file")
+        if f is not None:
+            regular_file(f)
     try:
         thresholds = Thresholds.from_json(args.thresholds) if args.thresholds else Thresholds()
     except ValueError as err:
         raise UsageError(str(err)) from None
-    for out in (args.json, args.plot):
-        if out is not None:
-            _check_output(out if len(files) == 1 or out == args.json else out / "x", *files)
+    if args.json is not None:
+        _check_output(args.json, *files, args.audio, args.reference, args.thresholds)
+    if args.plot is not None:
+        if len(files) == 1:
+            _check_output(args.plot, *files, args.audio, args.reference, args.thresholds)
+        elif args.plot.exists() and not args.plot.is_dir():
+            raise UsageError(f"{args.plot}: with several motions --plot names a folder")
+        else:
+            _check_output(args.plot / "x", *files)
     jobs = [dict(motion=str(f), bow=args.bow, reference=args.reference,
                  audio=args.audio if args.audio else _sibling_audio(f),
                  pitch_model=args.pitch_model, no_mujoco=args.no_mujoco, thresholds=thresholds)
             for f in files]
+    if args.jobs is not None and args.jobs < 1:
+        raise UsageError("--jobs must be at least 1")
     workers = max(1, min(len(jobs), args.jobs or os.cpu_count() or 1))
-    if workers == 1:
-        results = [_check_one(j) for j in jobs]
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            results = list(pool.map(_check_one, jobs))
+    results = _run_checks(jobs, workers)
     errors = [e for _, e in results if e is not None]
     reports = [r for r, _ in results if r is not None]
     for r in reports:
         print(format_report(r))
     if errors:
         for e in errors:
-            print(f"elgar-phys: error: {e}", file=sys.stderr)
+            print(f"elgar-phys: error: {_one_line(e)}", file=sys.stderr)
         if not reports:
             return 2
     if args.json is not None and reports:
@@ -347,6 +410,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(text: str) -> str:
+    """An error on one line: newlines or terminal escapes from a file name or a library's
+    message would break the one-line contract."""
+    return "".join(c if c.isprintable() else " " for c in " ".join(text.split()))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -354,7 +423,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return func(args)
     except (MotionError, UsageError) as err:
-        print(f"elgar-phys: error: {err}", file=sys.stderr)
+        print(f"elgar-phys: error: {_one_line(str(err))}", file=sys.stderr)
+        return 2
+    except OSError as err:  # an output the system refuses (/proc, a full disk, permissions)
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"elgar-phys: error: {where}{_one_line(err.strerror or str(err))}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

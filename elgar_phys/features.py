@@ -383,16 +383,13 @@ def load_feature_array(path: str | os.PathLike, rate: float | None = None, fps: 
     interpolated to frame times t / fps. `num_frames` cuts or pads (with the last row) to that
     many rows; `dim` checks the width.
     """
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise FeatureError(f"{path}: no such file") from None
-    except ValueError as err:
-        raise FeatureError(f"{path}: not a plain numeric .npy array ({err})") from None
-    except OSError as err:
-        raise FeatureError(f"{path}: unreadable ({err})") from None
-    if not isinstance(arr, np.ndarray):
-        raise FeatureError(f"{path}: expected a .npy array, got an archive")
+    from elgar_phys.inputs import LIMITS, NUMERIC, ArraySpec, InputError, read_npy
+
+    try:  # the header (shape, dtype) is checked before the data is read
+        arr = read_npy(path, ArraySpec(None, NUMERIC, max_elements=LIMITS.max_frames * 1024),
+                       "features array")
+    except InputError as err:
+        raise FeatureError(str(err)) from None
     if arr.ndim == 3 and arr.shape[0] == 1:
         arr = arr[0]
     if arr.ndim != 2 or arr.shape[0] == 0:

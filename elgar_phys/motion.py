@@ -9,16 +9,14 @@ exports such as SPD-GEN's) loads with `bow_dir = None`.
 
 from __future__ import annotations
 
-import os
-import tempfile
-import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from elgar_phys import skeleton
+from elgar_phys import atomic, inputs, skeleton
+from elgar_phys.inputs import LIMITS, NUMERIC, TEXT, ArraySpec, InputError
 from elgar_phys.rotations import (
     axis_angle_to_matrix,
     axis_angle_to_rot6d,
@@ -86,8 +84,8 @@ def _fail(msg: str) -> None:
 
 
 def _check_array(name: str, a: np.ndarray, shape: tuple[int | None, ...]) -> None:
-    if a.dtype == object or not np.issubdtype(a.dtype, np.number):
-        _fail(f"'{name}' must be numeric, got dtype {a.dtype}")
+    if a.dtype == object or a.dtype.kind not in NUMERIC:
+        _fail(f"'{name}' must be numeric (float or integer), got dtype {a.dtype}")
     if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape,
                                                                               strict=True)):
         want = "(" + ", ".join("T" if s is None else str(s) for s in shape) + ")"
@@ -96,13 +94,38 @@ def _check_array(name: str, a: np.ndarray, shape: tuple[int | None, ...]) -> Non
         _fail(f"'{name}' contains NaN or Inf")
 
 
+def _check_bounds(name: str, a: np.ndarray, max_abs: float, unit: str) -> None:
+    try:
+        inputs.bounded(a, name, max_abs, unit)
+    except InputError as err:
+        _fail(str(err))
+
+
+def unit_vectors(v: np.ndarray, name: str = "bow_dir") -> np.ndarray:
+    """Rows of `v` scaled to unit length in float64; a row that is (near) zero is refused.
+
+    Each row is divided by its largest component first, so a vector ×1e200 is not squared
+    into an overflow (and then a zero vector)."""
+    v = np.asarray(v, dtype=np.float64)
+    peak = np.max(np.abs(v), axis=-1, keepdims=True)
+    zero = peak[:, 0] * np.sqrt(3.0) < 1e-6
+    if np.any(zero):
+        _fail(f"'{name}' has a zero vector (first at frame {int(np.argmax(zero))})")
+    scaled = v / peak
+    return scaled / np.linalg.norm(scaled, axis=-1, keepdims=True)
+
+
 def validate(m: Motion) -> None:
-    """Normalise dtypes in place and raise `MotionError` on anything unusable."""
+    """Normalise dtypes in place and raise `MotionError` on anything unusable: wrong shapes,
+    NaN/Inf, and values no performance has (positions beyond `LIMITS.max_position_m`, angles
+    beyond `max_angle_rad`, a frame rate outside [min_fps, max_fps])."""
     m.poses = np.asarray(m.poses)
     _check_array("poses", m.poses, (None, POSE_DIM))
     t = m.poses.shape[0]
     if t == 0:
         _fail("the motion has no frames")
+    if t > LIMITS.max_frames:
+        _fail(f"the motion has {t} frames, more than {LIMITS.max_frames}")
     m.trans = np.asarray(m.trans)
     _check_array("trans", m.trans, (t, 3))
     m.betas = np.asarray(m.betas).reshape(-1)
@@ -110,74 +133,117 @@ def validate(m: Motion) -> None:
     if m.betas.size < skeleton.NUM_BETAS:
         m.betas = np.concatenate([m.betas, np.zeros(skeleton.NUM_BETAS - m.betas.size)])
     m.betas = m.betas[: skeleton.NUM_BETAS].astype(np.float64)
+    fps = np.asarray(m.fps)
+    if isinstance(m.fps, bool | np.bool_) or fps.dtype.kind not in NUMERIC or fps.size != 1:
+        _fail(f"frame rate must be a number, got {inputs.shown(m.fps)}")
+    m.fps = float(fps.reshape(()))
     if not np.isfinite(m.fps) or m.fps <= 0:
         _fail(f"frame rate must be positive, got {m.fps}")
+    if not LIMITS.min_fps <= m.fps <= LIMITS.max_fps:
+        _fail(f"frame rate must be in [{LIMITS.min_fps:g}, {LIMITS.max_fps:g}] fps, "
+              f"got {m.fps:g}")
     m.fps = float(m.fps)
+    _check_bounds("poses", m.poses, LIMITS.max_angle_rad, " rad")
+    _check_bounds("trans", m.trans, LIMITS.max_position_m, " m")
+    _check_bounds("betas", m.betas, LIMITS.max_abs_beta, "")
     m.poses = m.poses.astype(np.float64)
     m.trans = m.trans.astype(np.float64)
     if m.bow_dir is not None:
         m.bow_dir = np.asarray(m.bow_dir)
         _check_array("bow_dir", m.bow_dir, (t, 3))
-        norm = np.linalg.norm(m.bow_dir, axis=-1, keepdims=True)
-        if np.any(norm < 1e-6):
-            first = int(np.argmax(norm[:, 0] < 1e-6))
-            _fail(f"'bow_dir' has a zero vector (first at frame {first})")
-        m.bow_dir = (m.bow_dir / norm).astype(np.float64)
+        m.bow_dir = unit_vectors(m.bow_dir)
     for name in ("f0", "contact_string", "contact_fraction"):
         a = getattr(m, name)
         if a is not None:
             a = np.asarray(a)
             _check_array(name, a, (t,))
             setattr(m, name, a)
+    if m.f0 is not None:
+        _check_bounds("f0", m.f0, LIMITS.max_f0_hz, " Hz")
     if m.contact_string is not None:
         m.contact_string = m.contact_string.astype(np.int64)
         if np.any((m.contact_string < -1) | (m.contact_string > 3)):
             _fail("'contact_string' must be -1 (none) or 0..3 (C, G, D, A)")
+    if m.contact_fraction is not None:
+        _check_bounds("contact_fraction", m.contact_fraction, 1e3, "")
+    m.gender = _text("gender", m.gender)
+    if m.audio_sha256 is not None:
+        m.audio_sha256 = _text("audio_sha256", m.audio_sha256)
 
 
-def _open_npz(path: Path) -> dict[str, np.ndarray]:
-    if not path.exists():
-        _fail(f"{path}: no such file")
-    if path.is_dir():
-        _fail(f"{path}: is a directory, expected a .npz motion file")
-    if not zipfile.is_zipfile(path):
-        _fail(f"{path}: not an .npz archive")
+def _text(name: str, value: object) -> str:
+    if not isinstance(value, str):
+        _fail(f"'{name}' must be text, got {type(value).__name__}")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
-    except ValueError as err:
-        if "allow_pickle" in str(err):
-            _fail(f"{path}: holds pickled object arrays, which are refused for safety")
-        _fail(f"{path}: unreadable npz ({err})")
-    except (OSError, zipfile.BadZipFile, EOFError) as err:
-        _fail(f"{path}: unreadable npz ({err})")
+        return inputs.printable(value, name)
+    except InputError as err:
+        _fail(str(err))
     raise AssertionError("unreachable")
 
 
+_FRAMES = ArraySpec(("T",))
+# Every key a motion file may hold that this tool reads; anything else is never decompressed.
+MOTION_KEYS: dict[str, ArraySpec] = {
+    "poses": ArraySpec(("T", POSE_DIM)),
+    "trans": ArraySpec(("T", 3)),
+    "betas": ArraySpec(None, max_elements=1024),
+    "gender": ArraySpec(kinds=TEXT, scalar=True),
+    "mocap_framerate": ArraySpec(scalar=True),
+    "fps": ArraySpec(scalar=True),
+    "format": ArraySpec(kinds=TEXT, scalar=True),
+    "format_version": ArraySpec(kinds=NUMERIC + TEXT, scalar=True),
+    "bow_dir": ArraySpec(("T", 3)),
+    "f0": _FRAMES,
+    "contact_string": _FRAMES,
+    "contact_fraction": _FRAMES,
+    "audio_sha256": ArraySpec(kinds=TEXT, scalar=True),
+}
+BOW_KEYS: dict[str, ArraySpec] = {
+    "bow_dir": ArraySpec(("T", 3)),
+    "bow_frog": ArraySpec(("T", 3)),
+    "bow_tip": ArraySpec(("T", 3)),
+}
+
+
+def _open_npz(path: Path, keys: dict[str, ArraySpec] = MOTION_KEYS,
+              what: str = ".npz motion file") -> dict[str, np.ndarray]:
+    try:
+        return inputs.read_npz(path, keys, what)
+    except InputError as err:
+        raise MotionError(str(err)) from None
+
+
 def _scalar(data: dict[str, np.ndarray], key: str, default):
-    if key not in data:
-        return default
-    a = data[key]
-    if a.size != 1:
-        _fail(f"'{key}' must be a scalar")
-    return a.reshape(()).item()
+    return inputs.scalar(data, key, default)
+
+
+def _format_version(path: Path, data: dict[str, np.ndarray]) -> int:
+    value = _scalar(data, "format_version", FORMAT_VERSION)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value) \
+            or value != int(value):
+        _fail(f"{path}: 'format_version' must be an integer, got {inputs.shown(value)}")
+    return int(value)
 
 
 def load_bow_dir(path: str | Path) -> np.ndarray:
     """`bow_dir` (T,3) from a `.npy` array, or an `.npz` with `bow_dir` or `bow_frog`/`bow_tip`."""
     path = Path(path)
     if path.suffix == ".npy":
-        if not path.exists():
-            _fail(f"{path}: no such file")
         try:
-            return np.load(path, allow_pickle=False)
-        except ValueError as err:
-            _fail(f"{path}: unreadable bow array ({err})")
-    data = _open_npz(path)
+            return inputs.read_npy(path, ArraySpec(("T", 3)), "bow array")
+        except InputError as err:
+            raise MotionError(str(err)) from None
+    data = _open_npz(path, BOW_KEYS, "bow file")
     if "bow_dir" in data:
         return data["bow_dir"]
     if "bow_frog" in data and "bow_tip" in data:
-        return data["bow_tip"] - data["bow_frog"]
+        frog, tip = data["bow_frog"], data["bow_tip"]
+        if frog.shape != tip.shape:
+            _fail(f"{path}: 'bow_frog' and 'bow_tip' differ in shape")
+        for name, a in (("bow_frog", frog), ("bow_tip", tip)):
+            _check_array(name, a, (None, 3))
+            _check_bounds(name, a, LIMITS.max_position_m, " m")
+        return tip.astype(np.float64) - frog.astype(np.float64)
     _fail(f"{path}: has neither 'bow_dir' nor 'bow_frog'/'bow_tip'")
     raise AssertionError("unreachable")
 
@@ -190,17 +256,19 @@ def load_motion(path: str | Path, bow: str | Path | np.ndarray | None = None) ->
         _fail(f"{path}: missing 'poses' (T,165)")
     if "trans" not in data:
         _fail(f"{path}: missing 'trans' (T,3)")
-    fmt = data.get("format")
+    fmt = _scalar(data, "format", None)
     if fmt is not None and str(fmt) == FORMAT_TAG:
-        version = int(_scalar(data, "format_version", FORMAT_VERSION))
+        version = _format_version(path, data)
         if version > FORMAT_VERSION:
             _fail(f"{path}: format version {version} is newer than this tool ({FORMAT_VERSION})")
     bow_dir = data.get("bow_dir")
     if bow is not None:
         bow_dir = bow if isinstance(bow, np.ndarray) else load_bow_dir(bow)
-    sha = data.get("audio_sha256")
+    sha = _scalar(data, "audio_sha256", None)
     try:
-        fps = float(_scalar(data, "mocap_framerate", _scalar(data, "fps", 30.0)))
+        fps = _scalar(data, "mocap_framerate", _scalar(data, "fps", 30.0))
+        if isinstance(fps, str):
+            _fail(f"'mocap_framerate' must be a number, got text {fps!r:.40}")
         return Motion(
             poses=data["poses"], trans=data["trans"],
             betas=data.get("betas", np.zeros(skeleton.NUM_BETAS)), fps=fps,
@@ -209,7 +277,7 @@ def load_motion(path: str | Path, bow: str | Path | np.ndarray | None = None) ->
             contact_fraction=data.get("contact_fraction"),
             audio_sha256=None if sha is None else str(sha),
         )
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, OverflowError) as err:
         if isinstance(err, MotionError):
             raise MotionError(f"{path}: {err}") from None
         _fail(f"{path}: {err}")
@@ -217,7 +285,7 @@ def load_motion(path: str | Path, bow: str | Path | np.ndarray | None = None) ->
 
 
 def save_motion(motion: Motion, path: str | Path) -> Path:
-    """Write atomically (temp file + rename), so a failed write never leaves half a file."""
+    """Write atomically (`elgar_phys.atomic`), so a failed write never leaves half a file."""
     validate(motion)
     path = Path(path)
     if path.suffix != ".npz":
@@ -239,14 +307,8 @@ def save_motion(motion: Motion, path: str | Path) -> Path:
     if motion.audio_sha256 is not None:
         arrays["audio_sha256"] = np.asarray(motion.audio_sha256)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic.atomic_open(path, "wb") as f:
+        np.savez(f, **arrays)
     return path
 
 

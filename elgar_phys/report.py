@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from elgar_phys.check import CheckReport
+from elgar_phys import atomic
+from elgar_phys.check import PITCH_FIGURES, CheckReport, pitch_unmeasured
 from elgar_phys.scene.queries import PAIR_CLASSES
 
 _SUMMARY_ROWS = (
@@ -41,9 +40,12 @@ def format_report(report: CheckReport) -> str:
     if src:
         lines.append(f"  pitch targets from {src}, {report.summary.get('voiced_frames')} "
                      "voiced frames")
+    unmeasured = pitch_unmeasured(report.summary, report.num_frames)
     for key, label, spec in _SUMMARY_ROWS:
         if key in report.summary:
-            lines.append(f"  {label:<38} {_fmt(report.summary[key], spec):>12}")
+            shown = ("not measured" if unmeasured and key in PITCH_FIGURES
+                     else _fmt(report.summary[key], spec))
+            lines.append(f"  {label:<38} {shown:>12}")
     lines.append(f"  {'penetration by pair class':<26} {'max':>9} {'mean':>9} {'frames':>8}"
                  f"  {'MuJoCo':>8}  worst")
     for cls in PAIR_CLASSES:
@@ -66,14 +68,7 @@ def format_report(report: CheckReport) -> str:
 
 
 def _atomic_write(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic.write_with(path, write)
 
 
 def write_json(reports: list[CheckReport], path: Path) -> None:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from elgar_phys import atomic
 from elgar_phys.motion import Motion
 
 
@@ -60,10 +61,7 @@ def render_png(motion: Motion, out: Path, frame: int, config: RenderConfig) -> P
     import imageio.v3 as iio
 
     image = next(render_frames(motion, config, [frame], progress=False))
-    tmp = out.with_name(f".tmp-{out.name}")
-    iio.imwrite(tmp, image, extension=".png")
-    os.replace(tmp, out)
-    return out
+    return atomic.write_with(out, lambda tmp: iio.imwrite(tmp, image, extension=".png"))
 
 
 def _ffmpeg() -> str:
@@ -89,12 +87,21 @@ def render_video(motion: Motion, out: Path, config: RenderConfig, audio: Path | 
             writer.close()
         final = Path(tmp) / "final.mp4"
         if audio is not None:
-            cmd = [_ffmpeg(), "-loglevel", "error", "-y", "-i", str(silent), "-i", str(audio),
+            # `file:` and the whitelist: a name such as "concat:..." or "http://..." stays a
+            # file name, never a protocol ffmpeg would follow.
+            cmd = [_ffmpeg(), "-loglevel", "error", "-y", "-protocol_whitelist", "file",
+                   "-i", f"file:{silent.resolve()}", "-protocol_whitelist", "file",
+                   "-i", f"file:{Path(audio).resolve()}",
                    "-map", "0:v:0", "-map", "1:a:0", "-c:v", "copy", "-c:a", "aac",
                    "-b:a", "192k", "-shortest", str(final)]
-            subprocess.run(cmd, check=True)
+            proc = subprocess.run(cmd, capture_output=True, check=False)
+            if proc.returncode != 0:
+                reason = proc.stderr.decode("utf-8", "replace").strip().splitlines()
+                raise ValueError(f"{audio}: cannot mux the audio into the video "
+                                 f"({reason[-1][:160] if reason else 'ffmpeg failed'})")
         else:
             shutil.move(silent, final)
+        os.chmod(final, 0o666 & ~atomic.current_umask())
         os.replace(final, out)
     return out
 

@@ -132,23 +132,28 @@ def test_non_finite_float_wav_is_an_error(motion_path, tmp_path, capfd):
 # Odd but valid audio ------------------------------------------------------------------------
 
 
-def test_silent_recording_checks_with_no_voiced_frames(motion_path, tmp_path, capfd):
+def test_silent_recording_leaves_the_pitch_unmeasured_and_fails(motion_path, tmp_path, capfd):
+    """No playable pitch: the pitch figures are "not measured" (null in JSON), one warning line
+    says so, and the verdict fails on it rather than passing on pitch it never saw."""
     audio = wav(tmp_path / "silent.wav", np.zeros(FRAMES * SR // 30, dtype=np.float32))
     _, report, err = check_json(motion_path, audio, capfd, tmp_path)
-    assert err == []  # same length as the motion: no warning either
+    assert err == [f"warning: {audio}: no playable pitch found (0.0% voiced frames): the pitch "
+                   "figures are not measured and the check fails"]
     summary = report["summary"]
     assert summary["voiced_frames"] == 0
     for key in ("fcd_mm", "bsd_mm", "implied_pitch_accuracy", "string_agreement"):
         assert summary[key] is None  # NaN in the report, null in JSON
     assert not any(f.startswith(("fcd", "bsd", "implied", "string")) for f in report["failures"])
+    assert any(f.startswith("no pitch measured") for f in report["failures"])
 
 
 def test_one_sample_recording_is_valid_and_warns(motion_path, tmp_path, capfd):
     audio = wav(tmp_path / "one.wav", np.full(1, 0.5, dtype=np.float32))
     _, report, err = check_json(motion_path, audio, capfd, tmp_path)
     assert report["summary"]["voiced_frames"] == 0
-    assert err == [f"warning: {audio} lasts 0.0 s, {motion_path} 2.0 s: "
-                   "audio metrics use the 0.0 s overlap"]
+    assert err[0] == (f"warning: {audio} lasts 0.0 s, {motion_path} 2.0 s: "
+                      "audio metrics use the 0.0 s overlap")
+    assert len(err) == 2 and "no playable pitch found" in err[1]
 
 
 def test_truncated_data_decodes_what_is_there(motion_path, tmp_path, capfd):

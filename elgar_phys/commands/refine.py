@@ -53,6 +53,10 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"{out}: refusing to overwrite an input file")
     if not out.parent.exists():
         raise UsageError(f"{out.parent}: output folder does not exist")
+    if out.is_dir():
+        raise UsageError(f"{out}: is a folder, expected an output file name")
+    if out.exists() and not out.is_file():
+        raise UsageError(f"{out}: not a regular file, refusing to write over it")
     if args.audio is not None and not args.audio.is_file():
         raise UsageError(f"{args.audio}: no such audio file")
     if args.steps < 1:

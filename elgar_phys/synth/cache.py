@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
+
+from elgar_phys.atomic import atomic_open
 
 CACHE_ENV = "ELGAR_PHYS_CACHE"
 USED: list[Path] = []  # files read or written by `cached_arrays` in this process
@@ -51,14 +52,8 @@ def source_key(modules: Iterable[str], data_files: Iterable[str] = (), extra: st
 def save_arrays(path: Path, arrays: dict[str, np.ndarray], compress: bool = True) -> Path:
     """Write an .npz atomically (temporary file in the same folder, then rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            (np.savez_compressed if compress else np.savez)(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as f:
+        (np.savez_compressed if compress else np.savez)(f, **arrays)
     return path
 
 

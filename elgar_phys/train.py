@@ -40,8 +40,10 @@ import torch.distributed as dist
 from torch import nn
 from torch.utils.data import DataLoader, DistributedSampler
 
+from elgar_phys import atomic
 from elgar_phys import checkpoint as ckpt
 from elgar_phys.errors import UsageError
+from elgar_phys.model.augment import augment_features
 
 ABLATIONS = ("no_icl", "hicl", "hicl_bicl")
 CHECKPOINTS_DIR = "checkpoints"
@@ -52,7 +54,9 @@ FINAL_DIR = "final"
 # steps, logging and checkpoint intervals, workers).
 RESUME_INVARIANTS = ("config", "batch_size", "seed", "ablation", "w_hand", "w_bow", "window",
                      "hop", "lr", "betas", "weight_decay", "warmup_steps", "min_lr_ratio",
-                     "ema_decay", "grad_clip", "dropout", "init_stats")
+                     "ema_decay", "grad_clip", "dropout", "init_stats", "voice_variants",
+                     "aug_timbre_dropout", "aug_gain_db", "aug_tilt_db", "aug_eq_db",
+                     "aug_noise_floor_prob")
 
 
 @dataclass
@@ -103,6 +107,15 @@ class TrainConfig:
     # torch.compile the denoiser's training forward (and its backward): the first steps pay
     # the compile; the same arithmetic to rounding, so a run may resume with it on or off.
     compile: bool = False
+    # Train on every voice a set holds of each performance (its manifest's "variants"), not
+    # only the one its features/ folder holds: each window appears once per voice.
+    voice_variants: bool = False
+    # Feature augmentation (elgar_phys.model.augment.AugmentConfig), per window.
+    aug_timbre_dropout: float = 0.0
+    aug_gain_db: float = 0.0
+    aug_tilt_db: float = 0.0
+    aug_eq_db: float = 0.0
+    aug_noise_floor_prob: float = 0.0
 
     def __post_init__(self) -> None:
         self.betas = tuple(float(b) for b in self.betas)  # type: ignore[assignment]
@@ -114,6 +127,18 @@ class TrainConfig:
                 raise UsageError(f"--{name.replace('_', '-')} must be at least 1")
         if not 0.0 <= self.ema_decay < 1.0:
             raise UsageError("--ema-decay must be in [0, 1)")
+        try:
+            _ = self.augment  # AugmentConfig validates the ranges
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+
+    @property
+    def augment(self):
+        from elgar_phys.model.augment import AugmentConfig
+
+        return AugmentConfig(timbre_dropout=self.aug_timbre_dropout, gain_db=self.aug_gain_db,
+                             tilt_db=self.aug_tilt_db, eq_db=self.aug_eq_db,
+                             noise_floor_prob=self.aug_noise_floor_prob)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -260,6 +285,16 @@ def manifest_sha256(root: Path) -> str:
     return hashlib.sha256((root / "manifest.json").read_bytes()).hexdigest()
 
 
+def check_training_voices(manifest: dict, root: Path) -> None:
+    """Refuse a set that holds a voice kept for evaluation (a soundfont not named for training)."""
+    from elgar_phys.synth.voice_policy import assert_training_voices
+
+    try:
+        assert_training_voices(manifest)
+    except ValueError as err:
+        raise UsageError(f"{root}: {err}") from None
+
+
 def read_manifest(root: Path) -> dict:
     file = root / "manifest.json"
     if not file.is_file():
@@ -328,7 +363,9 @@ def build(config: TrainConfig, dist_info: Distributed) -> Setup:
         source = config.init_from if config.init_stats else root
         raise UsageError(f"{source}: feature stats have {feature_norm.dim} channels, the feature "
                          f"spec {spec.dim}")
-    train_set = WindowDataset(root, "train", window=config.window, hop=config.hop)
+    check_training_voices(manifest, root)
+    train_set = WindowDataset(root, "train", window=config.window, hop=config.hop,
+                              variants=config.voice_variants)
     if len(train_set) < config.batch_size:
         raise UsageError(f"{root}: {len(train_set)} training windows, fewer than one batch "
                          f"of {config.batch_size}")
@@ -376,10 +413,10 @@ def autocast(config: TrainConfig, device: torch.device):
 
 
 def diffusion_inputs(s: Setup, batch: dict[str, torch.Tensor], g: torch.Generator,
-                     global_batch: int, dist_info: Distributed, cond_drop: float):
+                     global_batch: int, dist_info: Distributed, cond_drop: float,
+                     augment=None):
     """(x0, x_t, t, audio, drop) for this rank's rows of the global batch."""
     x0 = s.motion_norm.normalize(batch["motion"])
-    audio = s.feature_norm.normalize(batch["features"])
     dev = x0.device
     steps = s.diffusion.config.steps
     t = rows_of_rank(torch.randint(0, steps, (global_batch,), generator=g, device=dev),
@@ -388,13 +425,21 @@ def diffusion_inputs(s: Setup, batch: dict[str, torch.Tensor], g: torch.Generato
                          dist_info)
     drop = rows_of_rank(torch.rand(global_batch, generator=g, device=dev) < cond_drop,
                         dist_info)
+    features = batch["features"]
+    if augment is not None:
+        mean = torch.as_tensor(s.feature_norm.mean, dtype=features.dtype, device=dev)
+        features = augment_features(features, s.feature_spec, mean, augment, g,
+                                    rows=slice(dist_info.rank, None, dist_info.world),
+                                    draw_rows=global_batch)
+    audio = s.feature_norm.normalize(features)
     return x0, s.diffusion.q_sample(x0, t, noise), t, audio, drop
 
 
 def loss_terms(s: Setup, model: nn.Module, batch: dict[str, torch.Tensor], g: torch.Generator,
                global_batch: int, dist_info: Distributed, config: TrainConfig,
-               cond_drop: float) -> dict[str, torch.Tensor]:
-    x0, x_t, t, audio, drop = diffusion_inputs(s, batch, g, global_batch, dist_info, cond_drop)
+               cond_drop: float, augment=None) -> dict[str, torch.Tensor]:
+    x0, x_t, t, audio, drop = diffusion_inputs(s, batch, g, global_batch, dist_info, cond_drop,
+                                               augment)
     with autocast(config, x0.device):
         x0_hat = model(x_t, t, audio, drop_cond=drop)
     return s.losses(x0_hat.float(), x0, batch)
@@ -447,8 +492,7 @@ def save_run_checkpoint(s: Setup, config: TrainConfig, dist_info: Distributed, s
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
         marker = out / CHECKPOINTS_DIR / LATEST_FILE
-        marker.with_suffix(".tmp").write_text(final.name)
-        os.replace(marker.with_suffix(".tmp"), marker)
+        atomic.write_text(marker, final.name)
         prune_checkpoints(out, config.keep_checkpoints)
     dist_info.barrier()
     return final
@@ -547,11 +591,11 @@ class JsonLog:
             return
         path.parent.mkdir(parents=True, exist_ok=True)
         if resume_step is None:
-            path.write_text("")
+            atomic.write_text(path, "")
         elif path.exists():
             kept = [line for line in path.read_text().splitlines()
                     if line.strip() and json.loads(line).get("step", 0) <= resume_step]
-            path.write_text("".join(line + "\n" for line in kept))
+            atomic.write_text(path, "".join(line + "\n" for line in kept))
 
     def write(self, record: dict) -> None:
         if self.enabled:
@@ -745,7 +789,7 @@ def _train(config: TrainConfig, dist_info: Distributed) -> TrainResult:
         init_weights(Path(config.init_from), s, dist_info)
     if dist_info.is_main:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "train_config.json").write_text(json.dumps(config.to_dict(), indent=1))
+        atomic.write_text(out / "train_config.json", json.dumps(config.to_dict(), indent=1))
     log = JsonLog(out / LOG_FILE, step if start is not None else None, dist_info.is_main)
     model: nn.Module = s.model
     if dist_info.active:
@@ -790,6 +834,7 @@ def _loop(s: Setup, config: TrainConfig, dist_info: Distributed, model: nn.Modul
           check_every: int) -> tuple[int, Path | None]:
     per_epoch = sampler.batches_per_epoch
     cond_drop = float(s.diffusion.config.cond_drop)
+    augment = config.augment if config.augment.active else None
     window_terms: list[dict[str, torch.Tensor]] = []
     train_time, window_start = 0.0, step
     window_clock = time.perf_counter()  # wall time of the window: loading, logging included
@@ -804,7 +849,7 @@ def _loop(s: Setup, config: TrainConfig, dist_info: Distributed, model: nn.Modul
             batch = to_device(batch, dist_info.device)
             g = step_generator(config.seed, step, dist_info.device)
             terms = loss_terms(s, model, batch, g, config.batch_size, dist_info, config,
-                               cond_drop)
+                               cond_drop, augment)
             s.optimizer.zero_grad(set_to_none=True)
             terms["total"].backward()
             grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
@@ -925,6 +970,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="SECONDS", help="end this process after this long, with a "
                         "checkpoint (resume later with the same command)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--voice-variants", action="store_true",
+                        help="train on every voice the set holds of each performance")
+    for name, help_text in (
+            ("aug_timbre_dropout", "probability of blanking a window's mel/chroma/polarity"),
+            ("aug_gain_db", "level offset range of the log-mel, dB"),
+            ("aug_tilt_db", "spectral tilt range across the mel bands, dB"),
+            ("aug_eq_db", "peak of the random EQ bumps, dB"),
+            ("aug_noise_floor_prob", "probability of a raised noise floor")):
+        parser.add_argument("--" + name.replace("_", "-"), type=float, default=0.0,
+                            help=f"{help_text} (default 0)")
     parser.add_argument("--compile", action="store_true",
                         help="torch.compile the denoiser for training (the first steps compile)")
 

@@ -16,7 +16,6 @@ import math
 import multiprocessing as mp
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
@@ -24,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from elgar_phys.atomic import atomic_open
 from elgar_phys.errors import UsageError
 from elgar_phys.features import FeatureSpec
 from elgar_phys.synth.performer import PerformerConfig, PlayingTargets, resolve_sdf
@@ -88,25 +88,13 @@ def clip_done(out: Path, name: str) -> bool:
 def _save_npy(path: Path, array: np.ndarray) -> None:
     """np.save atomically (temporary file in the folder, then a rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npy", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.save(f, array, allow_pickle=False)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as f:
+        np.save(f, array, allow_pickle=False)
 
 
 def _write_json(path: Path, data: dict) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "w") as f:
+        json.dump(data, f, indent=1)
 
 
 @dataclass
@@ -116,19 +104,26 @@ class _Prepared:
     seconds: float
 
 
+def clip_plan(i: int, cfg: BuildConfig):
+    """(plan, sound seed) of clip i: its generated score, planned. Everything the clip's sound
+    and motion follow from, so another voice can sound the same performance later."""
+    from elgar_phys.synth.plan import plan_performance
+    from elgar_phys.synth.score import ScoreConfig, generate_score
+
+    rng = np.random.default_rng([cfg.seed, i])
+    score = generate_score(rng, ScoreConfig(duration_s=cfg.clip_seconds))
+    sound_seed = int(rng.integers(0, 2**31 - 1))
+    return plan_performance(score, cfg.fps), sound_seed
+
+
 def prepare_clip(out: Path, i: int, cfg: BuildConfig) -> _Prepared:
     """Score, plan, audio and features of clip i (audio and features written unless present);
     returns the performer's targets."""
     from elgar_phys.features import compute_features
-    from elgar_phys.synth.plan import plan_performance
-    from elgar_phys.synth.score import ScoreConfig, generate_score
     from elgar_phys.synth.sound import render_audio, write_wav
 
     start = time.perf_counter()
-    rng = np.random.default_rng([cfg.seed, i])
-    score = generate_score(rng, ScoreConfig(duration_s=cfg.clip_seconds))
-    sound_seed = int(rng.integers(0, 2**31 - 1))
-    plan = plan_performance(score, cfg.fps)
+    plan, sound_seed = clip_plan(i, cfg)
     paths = _paths(out, clip_name(i))
     if not (paths["wav"].exists() and paths["features"].exists()):
         audio = render_audio(plan.controls, cfg.sample_rate, voice_of(i), sound_seed)

@@ -8,13 +8,17 @@ timbre, so that a model trained on the audio does not learn one synthesiser's so
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from elgar_phys.atomic import atomic_path
+
 VOICES = ("bowed", "helmholtz")  # numpy/scipy voices; "fluidsynth" too where it is installed
+# The physically modelled bowed string (elgar_phys.synth.waveguide): apart from VOICES, whose
+# two voices are the old training sets' and which the planner's defaults name.
+PHYSICAL_VOICES = ("waveguide",)
 N_STRINGS = 4  # C G D A
 
 
@@ -71,10 +75,14 @@ class SoundControls:
 
 
 def available_voices() -> tuple[str, ...]:
-    """VOICES, plus "fluidsynth" where its program and a GM soundfont are installed."""
-    from elgar_phys.synth.fluid import fluidsynth_setup
+    """VOICES, plus "fluidsynth" and "sf:<font>" for each soundfont where the program and
+    the fonts are installed."""
+    from elgar_phys.synth.fluid import available_soundfonts, fluidsynth_setup
 
-    return VOICES + (("fluidsynth",) if fluidsynth_setup() is not None else ())
+    if fluidsynth_setup() is None:
+        return VOICES + PHYSICAL_VOICES
+    fonts = tuple(f"sf:{name}" for name in available_soundfonts())
+    return VOICES + PHYSICAL_VOICES + ("fluidsynth",) + fonts
 
 
 def render_audio(controls: SoundControls, sr: int = 16000, voice: str = "bowed",
@@ -82,7 +90,8 @@ def render_audio(controls: SoundControls, sr: int = 16000, voice: str = "bowed",
     """Mono float32 samples in [-1, 1], round(len(controls) · sr / fps) long.
 
     Deterministic for (controls, sr, voice, seed); the seed also picks the instrument body.
-    "fluidsynth" raises elgar_phys.synth.fluid.VoiceUnavailable where it is not installed.
+    "waveguide" is the physical model; "fluidsynth" and "sf:<font>" (elgar_phys.synth.fluid)
+    raise VoiceUnavailable where they are not installed.
     """
     if not isinstance(controls, SoundControls):
         raise TypeError("render_audio expects SoundControls")
@@ -91,17 +100,22 @@ def render_audio(controls: SoundControls, sr: int = 16000, voice: str = "bowed",
     sr = int(sr)
     if int(seed) != seed or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, not {seed!r}")
-    if voice == "fluidsynth":
+    if voice == "fluidsynth" or voice.startswith("sf:"):  # sampled cellos
         from elgar_phys.synth.fluid import render_fluidsynth
 
-        samples = render_fluidsynth(controls, sr)
+        samples = render_fluidsynth(controls, sr) if voice == "fluidsynth" else \
+            render_fluidsynth(controls, sr, voice, seed=int(seed))
+    elif voice == "waveguide":
+        from elgar_phys.synth.waveguide import render_waveguide
+
+        samples = render_waveguide(controls, sr, int(seed))
     elif voice in VOICES:
         from elgar_phys.synth.voices import render_voice
 
         samples = render_voice(controls, sr, voice, int(seed)) if len(controls) else np.zeros(0)
     else:
         raise ValueError(f"unknown voice {voice!r}; choose one of "
-                         f"{', '.join(VOICES + ('fluidsynth',))}")
+                         f"{', '.join(VOICES + PHYSICAL_VOICES + ('fluidsynth', 'sf:<font>'))}")
     return np.clip(np.nan_to_num(samples), -1.0, 1.0).astype(np.float32)
 
 
@@ -116,9 +130,7 @@ def write_wav(path: str | os.PathLike, samples: np.ndarray, sr: int) -> Path:
         raise ValueError(f"write_wav expects mono samples (N,), got shape {samples.shape}")
     pcm = (np.clip(np.nan_to_num(samples), -1, 1) * 32767).round().astype(np.int16)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         try:
             import soundfile as sf
         except ImportError:  # not on every machine
@@ -127,8 +139,4 @@ def write_wav(path: str | os.PathLike, samples: np.ndarray, sr: int) -> Path:
             wavfile.write(tmp, int(sr), pcm)
         else:
             sf.write(tmp, pcm, int(sr), subtype="PCM_16", format="WAV")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path

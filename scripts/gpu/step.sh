@@ -8,23 +8,34 @@
 # elgar_phys/data/default_model), SEED (the synthetic set's seed), LR, HOVER_MM (the
 # performer's finger hover; 13 for the sets of stages 1-3), W_HAND (the HICL weight; an ABL entry
 # LOSSES:W, e.g. "hicl_bicl:4 hicl_bicl:8", gives one run its own, in runs/LOSSES_wW;
-# LOSSES:W:WB also sets the BICL weight, in runs/LOSSES_wW_bWB), COMPILE=1 (train --compile).
+# LOSSES:W:WB also sets the BICL weight, in runs/LOSSES_wW_bWB; LOSSES:W:WB:MODE trains on the
+# set's voice variants (MODE var), with feature augmentation (aug) or both (varaug), in
+# runs/..._MODE), COMPILE=1 (train --compile), VARIANTS=FOLDER (voice variants rendered for
+# this seed by scripts/render_voice_variants.py, merged into the set once it is built).
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
 if [ "${BENCH:-0}" = 1 ]; then  # the bench compares graph replay on/off and runs the GPU tests
   GPU_TESTS=${GPU_TESTS:-1}; BENCH_S=$(( ${BENCH_S:-0} > 150 ? ${BENCH_S:-0} : 150 ))
 fi
-run_name() {  # LOSSES[:W[:WB]] -> LOSSES[_wW[_bWB]]
-  local losses w wb; IFS=: read -r losses w wb <<< "$1"; echo $losses${w:+_w$w}${wb:+_b$wb}
+run_name() {  # LOSSES[:W[:WB[:MODE]]] -> LOSSES[_wW[_bWB[_MODE]]]
+  local losses w wb mode; IFS=: read -r losses w wb mode <<< "$1"
+  echo $losses${w:+_w$w}${wb:+_b$wb}${mode:+_$mode}
 }
-train_one() {  # ablation[:w_hand[:w_bow]] out seconds steps
-  local losses w wb; IFS=: read -r losses w wb <<< "$1"; w=${w:-$W_HAND}
+AUG_ARGS="--aug-timbre-dropout 0.3 --aug-gain-db 12 --aug-tilt-db 12 --aug-eq-db 6 --aug-noise-floor-prob 0.3"
+mode_args() {  # MODE -> the training flags it stands for
+  case "$1" in
+    var) echo --voice-variants ;; aug) echo $AUG_ARGS ;; varaug) echo --voice-variants $AUG_ARGS ;;
+  esac
+}
+train_one() {  # ablation[:w_hand[:w_bow[:mode]]] out seconds steps
+  local losses w wb mode; IFS=: read -r losses w wb mode <<< "$1"; w=${w:-$W_HAND}
   python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $losses \
     --batch-size $B --steps $4 --lr ${LR:-4e-4} --warmup-steps 300 --ema-decay 0.999 \
     --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \
     --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress \
-    ${INIT:+--init-from $INIT} ${w:+--w-hand $w} ${wb:+--w-bow $wb} ${COMPILE:+--compile}
+    ${INIT:+--init-from $INIT} ${w:+--w-hand $w} ${wb:+--w-bow $wb} ${COMPILE:+--compile} \
+    $(mode_args "$mode")
 }
 left=$(( ${SYNTH_END:-$((END - 60))} - $(elapsed) ))
 if [ $left -gt 20 ]; then
@@ -37,6 +48,10 @@ if [ $left -gt 20 ]; then
   fi
 fi
 echo "clips: $(ls $DATA/clips/*.npz 2>/dev/null | wc -l)"
+if [ -n "${VARIANTS:-}" ] && [ -f $DATA/manifest.json ] && ! grep -q variant_voices $DATA/manifest.json; then
+  python3 scripts/render_voice_variants.py merge --data $DATA --variants $VARIANTS \
+    && echo "variants merged from $VARIANTS at $(elapsed)s"
+fi
 [ -n "${STEPS:-}" ] && [ ! -f $W/steps ] && echo $STEPS > $W/steps
 if [ -f $DATA/manifest.json ] && [ ! -f $W/steps ]; then
   for ab in $ABL; do n=$(run_name $ab); train_one $ab $W/probe_$n ${PROBE_S:-40} 100000 > $W/probe_$n.log 2>&1 & done

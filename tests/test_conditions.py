@@ -36,6 +36,7 @@ def test_draws_cover_the_ranges_the_config_names():
     draws = [draw_conditions(rng) for _ in range(400)]
     floors = np.array([d.noise_floor_dbfs for d in draws])
     assert floors.min() >= -80 and floors.max() <= -30 and np.ptp(floors) > 40
+    assert all(d.noise_floor_dbfs <= d.peak_dbfs - 30 for d in draws)
     assert 0.05 < np.mean([d.rt60_s == 0 for d in draws]) < 0.3  # some dry rooms
     assert 0.2 < np.mean([d.compressor_ratio > 1 for d in draws]) < 0.6
     assert 0.15 < np.mean([d.codec_cutoff_hz > 0 for d in draws]) < 0.45

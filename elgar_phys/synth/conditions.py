@@ -80,11 +80,11 @@ class ConditionsConfig:
 
     p_dry: float = 0.15  # no room at all (a close microphone in a dead booth)
     rt60_s: tuple[float, float] = (0.2, 2.5)
-    direct_to_reverb_db: tuple[float, float] = (-6.0, 18.0)
+    direct_to_reverb_db: tuple[float, float] = (-3.0, 18.0)
     predelay_s: tuple[float, float] = (0.003, 0.03)
     air_cutoff_hz: tuple[float, float] = (5000.0, 20000.0)  # log-uniform
     tilt_db_per_octave: tuple[float, float] = (-3.0, 2.0)
-    low_cut_hz: tuple[float, float] = (20.0, 150.0)  # log-uniform
+    low_cut_hz: tuple[float, float] = (20.0, 100.0)  # log-uniform
     peak_hz: tuple[float, float] = (150.0, 5000.0)  # log-uniform
     peak_db: tuple[float, float] = (-8.0, 8.0)
     peak_q: tuple[float, float] = (0.5, 3.0)
@@ -94,8 +94,11 @@ class ConditionsConfig:
     p_codec: float = 0.3
     codec_cutoff_hz: tuple[float, float] = (3500.0, 7500.0)
     p_capture_rate: float = 0.3
-    peak_dbfs: tuple[float, float] = (-30.0, -0.5)
+    peak_dbfs: tuple[float, float] = (-24.0, -1.0)
     noise_floor_dbfs: tuple[float, float] = (-80.0, -30.0)
+    # The noise stays at least this far under the peak: a recording with less headroom than
+    # that is not one anybody would hand over as the music.
+    min_peak_to_noise_db: float = 30.0
     noise_tilt_db_per_octave: tuple[float, float] = (-6.0, 0.0)
     p_hum: float = 0.2
     hum_dbfs: tuple[float, float] = (-70.0, -40.0)
@@ -126,6 +129,8 @@ def draw_conditions(rng: np.random.Generator,
     rate = int(rng.choice(CAPTURE_RATES))
     hum = rng.random() < c.p_hum
     hum_level = _uniform(rng, c.hum_dbfs)
+    peak = _uniform(rng, c.peak_dbfs)
+    noise = min(_uniform(rng, c.noise_floor_dbfs), peak - c.min_peak_to_noise_db)
     return RecordingConditions(
         seed=int(rng.integers(0, 2**31 - 1)),
         rt60_s=0.0 if dry else rt60,
@@ -141,10 +146,10 @@ def draw_conditions(rng: np.random.Generator,
         compressor_ratio=ratio if compress else 1.0,
         codec_cutoff_hz=cutoff if codec else 0.0,
         capture_rate_hz=rate if capture else 0,
-        peak_dbfs=_uniform(rng, c.peak_dbfs),
-        noise_floor_dbfs=_uniform(rng, c.noise_floor_dbfs),
+        peak_dbfs=peak,
+        noise_floor_dbfs=noise,
         noise_tilt_db_per_octave=_uniform(rng, c.noise_tilt_db_per_octave),
-        hum_dbfs=hum_level if hum else -120.0,
+        hum_dbfs=min(hum_level, peak - c.min_peak_to_noise_db) if hum else -120.0,
         hum_hz=float(rng.choice((50.0, 60.0))),
     )
 

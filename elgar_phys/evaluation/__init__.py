@@ -1,0 +1,1 @@
+"""Benchmarks that score generated motion against what was really played."""

@@ -87,6 +87,11 @@ def cmd_render(args: argparse.Namespace) -> int:
         if not 16 <= value <= most:
             raise UsageError(f"{flag} must be in 16..{most}, not {value}")
     out = Path(args.output)
+    from elgar_phys.viewer import VIDEO_SUFFIXES
+
+    if out.suffix.lower() not in VIDEO_SUFFIXES + (".png",):
+        raise UsageError(f"{out}: renders are written as {', '.join(VIDEO_SUFFIXES)} video or "
+                         "one .png frame")
     _check_output(out, args.motion, args.audio, args.bow)
     _check_audio_path(args.audio, decodable=out.suffix.lower() != ".png")
     m = _load(args)
@@ -416,11 +421,35 @@ def _one_line(text: str) -> str:
     return "".join(c if c.isprintable() else " " for c in " ".join(text.split()))
 
 
+def _check_device(name: str) -> None:
+    """A --device the machine has, said in one line before any work (torch's own error for a
+    CPU-only build is an assertion deep inside the first transfer)."""
+    if name in ("cpu", "auto"):
+        return
+    import torch
+
+    try:
+        device = torch.device(name)
+    except (RuntimeError, ValueError):
+        raise UsageError(f"--device {name}: not a device name (cpu, cuda, cuda:N)") from None
+    if device.type == "cpu":
+        return
+    if device.type != "cuda":
+        raise UsageError(f"--device {name}: only cpu and cuda are supported")
+    if not torch.cuda.is_available():
+        raise UsageError(f"--device {name}: no CUDA device on this machine")
+    if device.index is not None and device.index >= torch.cuda.device_count():
+        raise UsageError(f"--device {name}: this machine has {torch.cuda.device_count()} "
+                         "CUDA device(s)")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = args.func
     try:
+        if isinstance(getattr(args, "device", None), str):
+            _check_device(args.device)
         return func(args)
     except (MotionError, UsageError) as err:
         print(f"elgar-phys: error: {_one_line(str(err))}", file=sys.stderr)

@@ -33,6 +33,7 @@ DEFAULT_MODEL = "default"
 DEMO_AUDIO = "demo_scale.wav"
 # Below this share of voiced frames the recording is taken to hold no playing (silence, noise).
 MIN_VOICED_SHARE = 0.02
+MIN_SECONDS = 1.0  # a recording this short or shorter gets a warning
 OVERLAP_FRAMES = 120  # 4 s of each 5-s window shared with the next (ELGAR, long-form sampling)
 
 
@@ -334,6 +335,9 @@ def generate_detailed(audio: str | Path | None = None,
         feats = input_features(spec, audio, features, config.device, stage("features"))
     pitch = f0_from_features(feats, spec)
     resting = pitch is not None and pitch[1].mean() < MIN_VOICED_SHARE
+    if len(feats) / spec.fps <= MIN_SECONDS:
+        warn(f"the recording lasts {len(feats) / spec.fps:.2f} s: too short to show a "
+             "performance (the model plays windows of several seconds)")
     lap("features")
     guide = pitch_targets = None
     if resting:

@@ -70,6 +70,10 @@ def _ffmpeg() -> str:
     return imageio_ffmpeg.get_ffmpeg_exe()
 
 
+# Containers that take the H.264 stream render_video writes; a still frame goes to .png.
+VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov", ".mkv")
+
+
 def render_video(motion: Motion, out: Path, config: RenderConfig, audio: Path | None = None
                  ) -> Path:
     """Encode H.264 at the motion's frame rate; mux `audio` in (trimmed to the video) if given."""

@@ -614,3 +614,32 @@ def test_no_tracebacks_for_the_listed_motion_cases(tmp_path):
     for name, change in cases.items():
         path = write_npz(tmp_path / f"{name}.npz", dict(good_arrays(), **change))
         assert_one_line_error(*run_cli("info", path)[::2])
+
+
+# --- small promises ---------------------------------------------------------------------------
+
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="this machine has CUDA")
+@pytest.mark.parametrize("argv", [["generate", "-o", "{out}/m.npz"],
+                                  ["generate", "--refine", "-o", "{out}/m.npz"],
+                                  ["normalize", "{good}", "-o", "{out}/m.npz"]])
+@pytest.mark.parametrize("device", ["cuda", "cuda:1", "tpu", "nonsense"])
+def test_a_device_the_machine_lacks_is_one_line(tmp_path, good, argv, device):
+    args = [a.format(out=tmp_path, good=good) for a in argv] + ["--device", device]
+    code, _, err = run_cli(*args)
+    assert_one_line_error(code, err, f"--device {device}")
+    assert files_in(tmp_path) == []
+
+
+@pytest.mark.parametrize("suffix", [".gif", ".xyz", ".webm", ""])
+def test_render_to_a_format_it_cannot_write_is_one_line(tmp_path, good, suffix):
+    code, _, err = run_cli("render", good, "-o", tmp_path / f"x{suffix}")
+    assert_one_line_error(code, err, ".mp4")
+    assert files_in(tmp_path) == []
+
+
+def test_a_recording_of_a_second_or_less_warns(tmp_path):
+    audio = _wav(tmp_path / "short.wav", 0.3 * np.sin(2 * np.pi * 220 * np.arange(12000) / 16000))
+    code, _, err = run_cli("generate", audio, "-o", tmp_path / "m.npz", "--steps", "2")
+    assert code in (0, 1), err
+    assert "warning: the recording lasts 0.77 s: too short" in err
+    assert (tmp_path / "m.npz").is_file()

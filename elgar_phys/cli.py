@@ -89,10 +89,10 @@ def cmd_render(args: argparse.Namespace) -> int:
     out = Path(args.output)
     from elgar_phys.viewer import VIDEO_SUFFIXES
 
+    _check_output(out, args.motion, args.audio, args.bow)
     if out.suffix.lower() not in VIDEO_SUFFIXES + (".png",):
         raise UsageError(f"{out}: renders are written as {', '.join(VIDEO_SUFFIXES)} video or "
                          "one .png frame")
-    _check_output(out, args.motion, args.audio, args.bow)
     _check_audio_path(args.audio, decodable=out.suffix.lower() != ".png")
     m = _load(args)
     from elgar_phys.gl import RenderingUnavailable, select_offscreen_backend

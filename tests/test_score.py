@@ -132,7 +132,9 @@ def test_midi_import_keeps_the_top_line(tmp_path):
         (64, 4, 5, 112),
         (65, 6, 7, 33),  # after a rest of one beat
     ], tempo_bpm=100.0)
-    s = score_from_midi(path)
+    with pytest.warns(UserWarning, match=r"3 note\(s\) under the top line .*: E3 at 0.00 s, "
+                      r"C3 at 0.00 s, D3 at 0.90 s"):
+        s = score_from_midi(path)
     assert s.tempo_bpm == pytest.approx(100.0)
     assert [n.pitch for n in s.notes] == [55, 60, 62, 64, None, 65]
     assert s.notes[2].slur >= 0 and s.notes[2].slur == s.notes[3].slur

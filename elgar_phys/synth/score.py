@@ -379,24 +379,34 @@ def _read_midi_notes(path: Path) -> tuple[list[_MidiNote], float, int, float]:
     return notes, float(first_tempo or 120.0), beats_per_bar, now
 
 
-def _monophonic(notes: list[_MidiNote]) -> list[_MidiNote]:
-    """The top line: of a chord the highest note; a note entering while the previous one still
-    sounds either cuts it (legato, or a higher voice) or lies under it and is dropped."""
+def _monophonic(notes: list[_MidiNote]) -> tuple[list[_MidiNote], list[_MidiNote]]:
+    """(the top line, the notes left out of it): of a chord the highest note; a note entering
+    while the previous one still sounds either cuts it (legato, or a higher voice) or lies
+    under it and is left out."""
     line: list[_MidiNote] = []
+    dropped: list[_MidiNote] = []
     for n in sorted(notes, key=lambda n: (n.start, -n.pitch)):
         if n.end - n.start < _MIN_NOTE_S:
             continue
         if line and n.start < line[-1].end - 1e-6:
             prev = line[-1]
             if n.start - prev.start < _CHORD_S:
+                dropped.append(n)
                 continue
             tail = prev.end - n.start
             if n.pitch < prev.pitch and tail > min(_LEGATO_TAIL_S, 0.5 * (n.end - n.start)):
+                dropped.append(n)
                 continue
             prev.end = n.start
             n.legato_from_previous = True
         line.append(n)
-    return line
+    return line, dropped
+
+
+def note_name(pitch: int) -> str:
+    """MIDI number -> scientific pitch name (36 -> "C2")."""
+    names = ("C", "C#", "D", "D#", "E", "F", "F#", "G", "G#", "A", "A#", "B")
+    return f"{names[pitch % 12]}{pitch // 12 - 1}"
 
 
 def _into_range(pitch: int) -> int:
@@ -408,7 +418,8 @@ def _into_range(pitch: int) -> int:
 
 
 def score_from_midi(path: str | Path) -> Score:
-    """A monophonic line from a MIDI file: the highest note where notes overlap, tempo from the
+    """A monophonic line from a MIDI file: the highest note where notes overlap (the others
+    named in a warning), tempo from the
     file (the first tempo; later changes are kept in the note times), velocity as dynamic,
     legato overlaps as slurs. Notes outside C2..A5 move by octaves into it, with a warning.
     Unreadable files raise `UsageError`."""
@@ -416,9 +427,15 @@ def score_from_midi(path: str | Path) -> Score:
     if not path.is_file():
         raise UsageError(f"{path}: no such MIDI file")
     raw, bpm, beats_per_bar, file_end = _read_midi_notes(path)
-    line = _monophonic(raw)
+    line, dropped = _monophonic(raw)
     if not line:
         raise UsageError(f"{path}: no notes in the MIDI file")
+    if dropped:  # double stops are not played: the performer bows one string at a time
+        shown = ", ".join(f"{note_name(n.pitch)} at {n.start:.2f} s" for n in dropped[:8])
+        more = f" and {len(dropped) - 8} more" if len(dropped) > 8 else ""
+        warnings.warn(f"{path}: {len(dropped)} note(s) under the top line of chords or "
+                      f"overlapping voices left out (one string at a time): {shown}{more}",
+                      stacklevel=2)
     moved = sum(_into_range(n.pitch) != n.pitch for n in line)
     if moved:
         warnings.warn(f"{path}: {moved} note(s) outside C2..A5 moved by octaves into range",

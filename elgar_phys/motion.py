@@ -220,8 +220,8 @@ def _scalar(data: dict[str, np.ndarray], key: str, default):
 def _format_version(path: Path, data: dict[str, np.ndarray]) -> int:
     value = _scalar(data, "format_version", FORMAT_VERSION)
     if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value) \
-            or value != int(value):
-        _fail(f"{path}: 'format_version' must be an integer, got {inputs.shown(value)}")
+            or value != int(value) or value < 1:
+        _fail(f"{path}: 'format_version' must be a positive integer, got {inputs.shown(value)}")
     return int(value)
 
 

@@ -23,7 +23,6 @@ import pytest
 hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
-
 from test_hardening import files_in, good_arrays, run_cli  # noqa: E402
 
 settings.register_profile("ci", derandomize=True, deadline=30_000, database=None,

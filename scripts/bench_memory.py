@@ -75,7 +75,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         motion = long_motion(tmp / "long.npz", args.minutes)
-        audio = long_recording(tmp / "long.wav", args.minutes)
+        # Not beside the motion under its name: check would take it as the motion's audio.
+        audio = long_recording(tmp / "recording.wav", args.minutes)
         runs = [("check", ["check", str(motion), "--json", str(tmp / "r.json")]),
                 ("generate", ["generate", str(audio), "-o", str(tmp / "g.npz"),
                               "--steps", str(args.steps)])]

@@ -144,30 +144,17 @@ def _sibling_audio(motion_path: Path) -> Path | None:
 
 def _check_one(job: dict):
     """Check one file (runs in a worker process); returns (report | None, error | None)."""
-    from elgar_phys.audio import AudioError, PitchConfig
-    from elgar_phys.check import MIN_VOICED_SHARE, CheckConfig, check_motion
-    from elgar_phys.targets import overlap_warning, targets_for_motion, targets_from_audio
+    from elgar_phys.audio import AudioError
+    from elgar_phys.verdict import VerdictConfig, check_against
 
     try:
         motion = load_motion(job["motion"], bow=job["bow"])
         reference = load_motion(job["reference"]) if job["reference"] else None
-        targets = None
-        if job["audio"] is not None:
-            targets = targets_from_audio(job["audio"], motion.num_frames, motion.fps,
-                                         pitch_config=PitchConfig(model=job["pitch_model"]))
-            warning = overlap_warning(job["audio"], job["motion"], targets, motion.fps)
-            if warning:
-                print(warning, file=sys.stderr)
-            if targets.voiced.mean() < MIN_VOICED_SHARE:
-                print(f"warning: {job['audio']}: no playable pitch found "
-                      f"({targets.voiced.mean():.1%} voiced frames): the pitch figures are "
-                      "not measured and the check fails", file=sys.stderr)
-        else:
-            targets = targets_for_motion(motion)
-        config = CheckConfig(with_mujoco=not job["no_mujoco"])
-        report = check_motion(motion, targets, reference, config, job["thresholds"],
-                              name=Path(job["motion"]).name)
-        return report, None
+        return check_against(
+            motion, job["audio"], reference, job["thresholds"],
+            VerdictConfig(with_mujoco=not job["no_mujoco"], pitch_model=job["pitch_model"]),
+            name=Path(job["motion"]).name, motion_path=job["motion"],
+            warn=lambda line: print(line, file=sys.stderr)), None
     except (MotionError, AudioError, UsageError) as err:
         return None, str(err)
 

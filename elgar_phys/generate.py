@@ -379,22 +379,3 @@ def generate_detailed(audio: str | Path | None = None,
         lap("refine")
         result = Generation(refined, targets, resting, motion, info, guide, timings)
     return result
-
-
-def check_summary(motion: Motion, name: str = "motion") -> str:
-    """The check's table for a generated motion (targets from its own f0); position metrics
-    alone where the physics layer (warp) is not installed."""
-    from elgar_phys.check import CheckConfig, check_motion, motion_positions, position_metrics
-    from elgar_phys.targets import targets_for_motion
-
-    targets = targets_for_motion(motion)
-    try:
-        from elgar_phys.report import format_report
-
-        report = check_motion(motion, targets, config=CheckConfig(with_mujoco=False), name=name)
-        return format_report(report)
-    except ImportError as err:
-        summary, _ = position_metrics(motion_positions(motion)[0], targets)
-        keys = ("fcd_mm", "bsd_mm", "implied_pitch_accuracy", "string_agreement")
-        parts = [f"{k} {summary[k]:.3g}" for k in keys if summary.get(k) is not None]
-        return f"{name}: {', '.join(parts)} (no penetration check: {err})"

@@ -10,7 +10,7 @@ from elgar_phys.errors import UsageError
 
 
 def _run(args: argparse.Namespace) -> int:
-    from elgar_phys.generate import check_summary, resolve_checkpoint
+    from elgar_phys.generate import demo_audio_path, resolve_checkpoint
     from elgar_phys.motion import save_motion
 
     out = Path(args.output)
@@ -26,6 +26,11 @@ def _run(args: argparse.Namespace) -> int:
                 raise UsageError(f"{out}: refusing to overwrite an input file")
     if args.audio is not None and args.features is not None:
         raise UsageError("give AUDIO or --features, not both")
+    if args.json is not None:
+        if args.no_check:
+            raise UsageError("--json writes the check's report: it contradicts --no-check")
+        if Path(args.json).is_dir() or not Path(args.json).parent.is_dir():
+            raise UsageError(f"{args.json}: not a file name in an existing folder")
     from elgar_phys.generate import GenerateConfig, generate_detailed
 
     config = GenerateConfig(seed=args.seed, guidance=args.guidance, steps=args.steps,
@@ -47,13 +52,37 @@ def _run(args: argparse.Namespace) -> int:
         info = result.refine_info
         print(f"refined in {info.steps} steps ({info.seconds:.1f} s)")
     if not args.no_check:
+        # The check `elgar-phys check OUT --audio AUDIO` prints, figure for figure.
+        audio = args.audio if args.features is None else None
+        if audio is None and args.features is None:
+            audio = demo_audio_path()
         if result.before_refine is not None:
             print("guided sample, before the projection:" if result.guidance is not None
                   else "before refinement:")
-            print(check_summary(result.before_refine, out.name))
+            print(_check_table(result.before_refine, audio, out, args))
             print("after refinement:")
-        print(check_summary(motion, out.name))
+        from elgar_phys.motion import load_motion
+
+        # The file as written (its float32 poses), as `check` will read it.
+        print(_check_table(load_motion(out), audio, out, args))
     return 0
+
+
+def _check_table(motion, audio, out: Path, args: argparse.Namespace) -> str:
+    from elgar_phys.report import format_report
+    from elgar_phys.verdict import VerdictConfig, check_against
+
+    report = check_against(motion, audio, config=VerdictConfig(with_mujoco=not args.no_mujoco),
+                           name=out.name, motion_path=out, warn=_warn_line)
+    if args.json is not None:
+        from elgar_phys.report import write_json
+
+        write_json([report], args.json)
+    return format_report(report)
+
+
+def _warn_line(line: str) -> None:
+    print(line, file=sys.stderr)
 
 
 _GUIDE_FLAGS = {"guide_strength": "strength", "guide_schedule": "schedule",
@@ -150,4 +179,8 @@ def register(subparsers) -> None:
                    help=f"budget of post-hoc L-BFGS steps, 0 = none; it stops earlier once "
                         f"the refinement's thresholds hold (default {GenerateConfig.refine_steps})")
     p.add_argument("--no-check", action="store_true", help="skip the check summary")
+    p.add_argument("--json", type=Path, default=None,
+                   help="the check's full report (as `check --json` writes it)")
+    p.add_argument("--no-mujoco", action="store_true",
+                   help="check with the warp kernels only (no MuJoCo cross-check)")
     p.set_defaults(func=_run)

@@ -14,6 +14,7 @@ import hashlib
 import io
 import json
 import os
+import resource
 import zipfile
 from pathlib import Path
 
@@ -39,6 +40,11 @@ def examples(n: int) -> int:
     """`n` examples in CI, ten times as many in the long profile."""
     return n * 10 if LONG else n
 
+
+# The process's high-water mark of resident memory when the module starts: the last test
+# asserts that no fuzzed input raised it much (ru_maxrss only grows).
+START_PEAK_MB = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+MAX_FUZZ_GROWTH_MB = 512
 
 GOOD = good_arrays()
 KEYS = tuple(GOOD)
@@ -320,3 +326,9 @@ def test_generate_from_broken_audio(tmp_path_factory, data):
         assert err.strip().splitlines()[-1].startswith("elgar-phys: error:"), err
         assert files_in(out) == []
     assert audio.read_bytes() == data
+
+
+def test_no_fuzzed_input_raised_the_memory_high_water_mark():
+    """Runs last in this module: every input above was handled within a bounded footprint."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    assert peak - START_PEAK_MB < MAX_FUZZ_GROWTH_MB, (START_PEAK_MB, peak)

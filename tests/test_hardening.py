@@ -643,3 +643,28 @@ def test_a_recording_of_a_second_or_less_warns(tmp_path):
     assert code in (0, 1), err
     assert "warning: the recording lasts 0.77 s: too short" in err
     assert (tmp_path / "m.npz").is_file()
+
+
+@pytest.mark.parametrize("name", ["concat:a.wav|b.wav", "http:x.m4a", "-i.m4a", "a b.m4a"])
+def test_the_ffmpeg_fallback_reads_local_files_only(tmp_path, monkeypatch, name):
+    """A file name that looks like a protocol or an option reaches ffmpeg as `file:` + its
+    absolute path, behind a whitelist of the file protocol."""
+    from elgar_phys import audio
+
+    path = tmp_path / name
+    path.write_bytes(b"\x00" * 64)
+    seen: list[list[str]] = []
+
+    def fake_run(cmd, **kwargs):
+        seen.append(list(cmd))
+        return subprocess.CompletedProcess(cmd, 1, b"", b"Invalid data found")
+
+    monkeypatch.setattr(audio.subprocess, "run", fake_run)
+    monkeypatch.setattr(audio, "_ffmpeg_exe", lambda path, reason: "ffmpeg")
+    with pytest.raises(audio.AudioError):
+        audio._read_ffmpeg(path, 16000, None, "not a sound file")
+    cmd = seen[0]
+    i = cmd.index("-i")
+    assert cmd[i + 1] == f"file:{path.resolve()}"
+    assert cmd[cmd.index("-protocol_whitelist") + 1] == "file"
+    assert cmd.index("-protocol_whitelist") < i

@@ -41,10 +41,15 @@ def examples(n: int) -> int:
     return n * 10 if LONG else n
 
 
-# The process's high-water mark of resident memory when the module starts: the last test
-# asserts that no fuzzed input raised it much (ru_maxrss only grows).
-START_PEAK_MB = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+# The process's high-water mark of resident memory once every command has run on a valid
+# input (the first test); the last test asserts that no fuzzed input raised it by more than
+# this (ru_maxrss only grows).
 MAX_FUZZ_GROWTH_MB = 512
+BASELINE: dict[str, float] = {}
+
+
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 GOOD = good_arrays()
 KEYS = tuple(GOOD)
@@ -53,6 +58,20 @@ KEYS = tuple(GOOD)
 POISON = {
     "nan": np.nan, "inf": np.inf, "-inf": -np.inf, "huge": 1e300,
 }
+
+
+def test_every_command_on_a_valid_input_first(tmp_path):
+    """Imports, the model and the kernels loaded: the footprint the fuzzing is measured from."""
+    from elgar_phys.generate import demo_audio_path
+
+    motion = tmp_path / "m.npz"
+    motion.write_bytes(_npz_bytes(GOOD))
+    assert run_cli("info", motion)[0] == 0
+    assert run_cli("check", motion, "--no-mujoco")[0] in (0, 1)
+    assert run_cli("refine", motion, "-o", tmp_path / "r.npz", "--steps", "1")[0] in (0, 1)
+    assert run_cli("generate", demo_audio_path(), "-o", tmp_path / "g.npz", "--steps", "1",
+                   "--no-check")[0] == 0
+    BASELINE["mb"] = _peak_mb()
 
 
 def _sha(path: Path) -> str:
@@ -330,5 +349,6 @@ def test_generate_from_broken_audio(tmp_path_factory, data):
 
 def test_no_fuzzed_input_raised_the_memory_high_water_mark():
     """Runs last in this module: every input above was handled within a bounded footprint."""
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    assert peak - START_PEAK_MB < MAX_FUZZ_GROWTH_MB, (START_PEAK_MB, peak)
+    if "mb" not in BASELINE:
+        pytest.skip("the baseline test did not run")
+    assert _peak_mb() - BASELINE["mb"] < MAX_FUZZ_GROWTH_MB, (BASELINE["mb"], _peak_mb())

@@ -195,6 +195,15 @@ def test_refine_on_broken_motions(tmp_path_factory, case):
             lambda m, o: ["refine", m, "-o", o / "r.npz", "--steps", "1"], invalid)
 
 
+@settings(max_examples=examples(25))
+@given(case=broken_motion())
+def test_render_on_broken_motions(tmp_path_factory, case):
+    data, invalid = case
+    _run_on(tmp_path_factory.mktemp("render"), data,
+            lambda m, o: ["render", m, "-o", o / "still.png", "--width", "64", "--height", "48"],
+            invalid)
+
+
 JSON_VALUES = st.recursive(
     st.none() | st.booleans() | st.integers(-10**30, 10**30)
     | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=10),

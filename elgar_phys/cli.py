@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -75,6 +76,11 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_view(args: argparse.Namespace) -> int:
     _check_audio_path(args.audio)
     m = _load(args)
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        # GLFW would fail inside MuJoCo's viewer and leave MUJOCO_LOG.TXT behind.
+        raise UsageError("no display to open the viewer on (DISPLAY is not set); "
+                         "`elgar-phys render motion.npz -o out.mp4` renders offscreen")
     from elgar_phys.viewer import view
 
     view(m, audio=args.audio, loop=not args.once, smplx_model_dir=_smplx_dir(args))

@@ -668,3 +668,12 @@ def test_the_ffmpeg_fallback_reads_local_files_only(tmp_path, monkeypatch, name)
     assert cmd[i + 1] == f"file:{path.resolve()}"
     assert cmd[cmd.index("-protocol_whitelist") + 1] == "file"
     assert cmd.index("-protocol_whitelist") < i
+
+
+def test_view_without_a_display_is_one_line_and_leaves_nothing(tmp_path, good, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run_cli("view", good)
+    assert_one_line_error(code, err, "no display")
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

@@ -2,8 +2,9 @@
 
 Format (`.npz`, never pickled): AMASS-style `poses` (T,165) axis-angle [root 3, body 63, jaw 3,
 eyes 6, left hand 45, right hand 45], `trans` (T,3) m, `betas` (10,), `gender`,
-`mocap_framerate`; plus `bow_dir` (T,3) unit frog→tip, `format` and `format_version`; optional
-`f0`, `contact_string`, `contact_fraction`, `audio_sha256`. A file without a bow (raw SMPL-X
+`mocap_frame_rate` (also written as `mocap_framerate`; `fps` is read too); plus `bow_dir`
+(T,3) unit frog→tip, `format` and `format_version`; optional `f0`, `contact_string`,
+`contact_fraction`, `audio_sha256`. A file without a bow (raw SMPL-X
 exports such as SPD-GEN's) loads with `bow_dir = None`.
 """
 
@@ -188,7 +189,8 @@ MOTION_KEYS: dict[str, ArraySpec] = {
     "trans": ArraySpec(("T", 3)),
     "betas": ArraySpec(None, max_elements=1024),
     "gender": ArraySpec(kinds=TEXT, scalar=True),
-    "mocap_framerate": ArraySpec(scalar=True),
+    "mocap_frame_rate": ArraySpec(scalar=True),  # AMASS SMPL-X files
+    "mocap_framerate": ArraySpec(scalar=True),  # AMASS SMPL+H files, this tool's older files
     "fps": ArraySpec(scalar=True),
     "format": ArraySpec(kinds=TEXT, scalar=True),
     "format_version": ArraySpec(kinds=NUMERIC + TEXT, scalar=True),
@@ -248,6 +250,25 @@ def load_bow_dir(path: str | Path) -> np.ndarray:
     raise AssertionError("unreachable")
 
 
+FRAME_RATE_KEYS = ("mocap_frame_rate", "mocap_framerate", "fps")  # in the order they are read
+DEFAULT_FPS = 30.0
+
+
+def _frame_rate(data: dict[str, np.ndarray]):
+    """The first frame-rate key present, by AMASS's names first; two that disagree are refused."""
+    present = [(k, _scalar(data, k, None)) for k in FRAME_RATE_KEYS if k in data]
+    if not present:
+        return DEFAULT_FPS
+    first_key, first = present[0]
+    for key, value in present[1:]:
+        numbers = all(isinstance(v, int | float) and not isinstance(v, bool)
+                      for v in (first, value))
+        if numbers and np.isfinite(first) and np.isfinite(value) and \
+                not np.isclose(float(first), float(value)):
+            _fail(f"'{first_key}' ({first}) and '{key}' ({value}) disagree on the frame rate")
+    return first
+
+
 def load_motion(path: str | Path, bow: str | Path | np.ndarray | None = None) -> Motion:
     """Load and validate a motion file; `bow` (array or file) supplies or overrides `bow_dir`."""
     path = Path(path)
@@ -266,9 +287,9 @@ def load_motion(path: str | Path, bow: str | Path | np.ndarray | None = None) ->
         bow_dir = bow if isinstance(bow, np.ndarray) else load_bow_dir(bow)
     sha = _scalar(data, "audio_sha256", None)
     try:
-        fps = _scalar(data, "mocap_framerate", _scalar(data, "fps", 30.0))
+        fps = _frame_rate(data)
         if isinstance(fps, str):
-            _fail(f"'mocap_framerate' must be a number, got text {fps!r:.40}")
+            _fail(f"the frame rate must be a number, got text {fps!r:.40}")
         return Motion(
             poses=data["poses"], trans=data["trans"],
             betas=data.get("betas", np.zeros(skeleton.NUM_BETAS)), fps=fps,
@@ -293,7 +314,9 @@ def save_motion(motion: Motion, path: str | Path) -> Path:
     arrays: dict[str, np.ndarray] = {
         "poses": motion.poses.astype(np.float32), "trans": motion.trans,
         "betas": motion.betas.astype(np.float32), "gender": np.asarray(motion.gender),
-        "mocap_framerate": np.asarray(motion.fps), "format": np.asarray(FORMAT_TAG),
+        # AMASS SMPL-X's name, and the older one that earlier readers (and SMPL+H tools) take.
+        "mocap_frame_rate": np.asarray(motion.fps), "mocap_framerate": np.asarray(motion.fps),
+        "format": np.asarray(FORMAT_TAG),
         "format_version": np.asarray(FORMAT_VERSION),
     }
     a = motion.axis_angles()

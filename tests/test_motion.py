@@ -146,3 +146,26 @@ def test_bad_bow_file_and_output_over_input(tmp_path, capsys):
     assert "zero vector" in capsys.readouterr().err
     assert main(["render", str(m), "-o", str(m)]) == 2
     assert "overwrite" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("key", ["mocap_frame_rate", "mocap_framerate", "fps"])
+def test_every_frame_rate_key_of_amass_files_is_read(tmp_path, key):
+    arrays = {"poses": np.zeros((4, 165), np.float32), "trans": np.zeros((4, 3)),
+              key: np.asarray(120.0)}
+    np.savez(tmp_path / "a.npz", **arrays)
+    assert load_motion(tmp_path / "a.npz").fps == 120.0
+
+
+def test_frame_rate_keys_that_disagree_are_refused_and_both_are_written(tmp_path):
+    from elgar_phys.motion import MotionError
+
+    arrays = {"poses": np.zeros((4, 165), np.float32), "trans": np.zeros((4, 3)),
+              "mocap_frame_rate": np.asarray(120.0), "mocap_framerate": np.asarray(60.0)}
+    np.savez(tmp_path / "a.npz", **arrays)
+    with pytest.raises(MotionError, match="disagree"):
+        load_motion(tmp_path / "a.npz")
+    arrays["mocap_framerate"] = np.asarray(120.0)
+    np.savez(tmp_path / "b.npz", **arrays)
+    out = save_motion(load_motion(tmp_path / "b.npz"), tmp_path / "c.npz")
+    with np.load(out) as data:
+        assert float(data["mocap_frame_rate"]) == float(data["mocap_framerate"]) == 120.0

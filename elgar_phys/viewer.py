@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -128,15 +130,27 @@ class _Playback:
             self.step -= 1
 
 
-def _start_audio(audio: Path | None, offset_s: float):
-    if audio is None:
-        return None
+@functools.lru_cache(maxsize=1)
+def _playback_modules():
+    """(sounddevice, soundfile), or None after one warning: the viewer restarts the audio on
+    every loop and resume, and the warning is said once."""
     try:
         import sounddevice as sd
         import soundfile as sf
     except ImportError:
-        print("audio playback needs `pip install sounddevice`; playing silently")
+        print("warning: audio playback needs `pip install sounddevice`; playing silently",
+              file=sys.stderr)
         return None
+    return sd, sf
+
+
+def _start_audio(audio: Path | None, offset_s: float):
+    if audio is None:
+        return None
+    modules = _playback_modules()
+    if modules is None:
+        return None
+    sd, sf = modules
     samples, sr = sf.read(str(audio), dtype="float32", always_2d=True)
     sd.play(samples[int(offset_s * sr):], sr)
     return sd

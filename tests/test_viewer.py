@@ -71,3 +71,24 @@ def test_viewer_keys():
     p.key(_Playback.RIGHT)
     p.key(_Playback.LEFT)
     assert p.paused and p.step == 1
+
+
+def test_missing_sounddevice_is_said_once(monkeypatch, capsys, tmp_path):
+    import builtins
+
+    from elgar_phys import viewer
+
+    real_import = builtins.__import__
+
+    def no_sounddevice(name, *args, **kwargs):
+        if name == "sounddevice":
+            raise ImportError("no sounddevice")
+        return real_import(name, *args, **kwargs)
+
+    viewer._playback_modules.cache_clear()
+    monkeypatch.setattr(builtins, "__import__", no_sounddevice)
+    for _ in range(5):  # every loop and resume restarts the audio
+        assert viewer._start_audio(tmp_path / "a.wav", 0.0) is None
+    viewer._playback_modules.cache_clear()
+    err = capsys.readouterr().err
+    assert err.count("pip install sounddevice") == 1

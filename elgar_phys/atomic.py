@@ -108,3 +108,13 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
 
 def write_json(path: str | os.PathLike, data: Any, **dump_options: Any) -> Path:
     return write_text(path, json.dumps(data, **dump_options))
+
+
+def write_npy(path: str | os.PathLike, array: Any) -> Path:
+    """`np.save` (never pickling) published atomically; the folder is made if missing."""
+    import numpy as np
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with atomic_open(path, "wb") as f:
+        np.save(f, array, allow_pickle=False)
+    return Path(path)

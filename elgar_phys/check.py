@@ -23,7 +23,7 @@ from elgar_phys.bow import BowGeometry
 from elgar_phys.cello import CelloGeometry, default_cello
 from elgar_phys.kinematics import BodyModel
 from elgar_phys.motion import Motion
-from elgar_phys.targets import PlayingTargets
+from elgar_phys.targets import MIN_VOICED_SHARE, PlayingTargets
 
 if TYPE_CHECKING:
     from elgar_phys.scene.primitives import PrimitiveLayout
@@ -433,9 +433,6 @@ def _mujoco_replay(motion: Motion, body: BodyModel, geom: CelloGeometry, fk):
         return replay(model, motion_qpos(motion, model, body=body, cello=geom, fk=fk))
 
 
-# A recording with fewer voiced frames than this holds no playable pitch (silence, noise,
-# clicks); generate takes the same share as "no playing".
-MIN_VOICED_SHARE = 0.02
 # The figures that need the recording's pitch: without it they are not measured.
 PITCH_FIGURES = ("fcd_mm", "bsd_mm", "implied_pitch_accuracy", "played_pitch_accuracy",
                  "string_agreement", "fingertip_contact_ratio", "bow_contact_ratio")

@@ -27,12 +27,11 @@ from elgar_phys.errors import UsageError
 from elgar_phys.guidance import GuidanceConfig
 from elgar_phys.model.diffusion import GUIDANCE
 from elgar_phys.motion import Motion
+from elgar_phys.targets import MIN_VOICED_SHARE
 
 MODELS_ENV = "ELGAR_PHYS_MODELS"  # folder of named trained models (--config NAME)
 DEFAULT_MODEL = "default"
 DEMO_AUDIO = "demo_scale.wav"
-# Below this share of voiced frames the recording is taken to hold no playing (silence, noise).
-MIN_VOICED_SHARE = 0.02
 MIN_SECONDS = 1.0  # a recording this short or shorter gets a warning
 OVERLAP_FRAMES = 120  # 4 s of each 5-s window shared with the next (ELGAR, long-form sampling)
 

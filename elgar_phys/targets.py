@@ -12,6 +12,9 @@ from elgar_phys.cello import CelloGeometry, default_cello
 # Decoded past the motion's end so the analysis windows of its last frames (and the Viterbi path
 # through them) see the recording rather than the zero padding at a cut.
 AUDIO_MARGIN_S = 1.0
+# A recording with fewer voiced frames than this holds no playable pitch (silence, noise,
+# clicks): generate writes the performer at rest, the check leaves the pitch unmeasured.
+MIN_VOICED_SHARE = 0.02
 
 
 @dataclass

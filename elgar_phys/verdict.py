@@ -12,8 +12,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from elgar_phys.check import MIN_VOICED_SHARE, CheckConfig, CheckReport, Thresholds, check_motion
+from elgar_phys.check import CheckConfig, CheckReport, Thresholds, check_motion
 from elgar_phys.motion import Motion
+from elgar_phys.targets import MIN_VOICED_SHARE
 
 
 @dataclass(frozen=True)

@@ -86,7 +86,7 @@ def written_targets(plan):
 
 def f0_accuracy(f0_hz: np.ndarray, voiced: np.ndarray, plan) -> dict[str, float]:
     """Share of the written notes' steady frames tracked voiced and within 50 cents, and of all
-    sounding frames; the harmonic misses (an octave or a twelfth off) counted apart."""
+    sounding frames; the misses by whole octaves counted apart."""
     from elgar_phys.metrics import within_cents
     from elgar_phys.synth.phrases import steady_frames
 
@@ -96,12 +96,12 @@ def f0_accuracy(f0_hz: np.ndarray, voiced: np.ndarray, plan) -> dict[str, float]
     ok = ok_voiced & within_cents(f0, written, STEADY_TOLERANCE_CENTS)
     steady = steady_frames(plan.controls)[:n]
     sounding = written > 0
-    ratio = np.where(ok_voiced & sounding, f0 / np.where(sounding, written, 1.0), 1.0)
-    harmonic = ok_voiced & sounding & ~ok & (np.abs(1200 * np.log2(np.maximum(ratio, 1e-6))
-                                                    / 1200 - np.round(np.log2(ratio))) < 0.05)
+    octaves = np.log2(np.maximum(np.where(ok_voiced & sounding,
+                                          f0 / np.where(sounding, written, 1.0), 1.0), 1e-6))
+    octave_off = ok_voiced & sounding & ~ok & (np.abs(octaves - np.round(octaves)) < 0.05)
     return {"f0_steady": float(ok[steady].mean()) if steady.any() else float("nan"),
             "f0_sounding": float(ok[sounding].mean()) if sounding.any() else float("nan"),
-            "f0_octave_miss": float(harmonic[steady].mean()) if steady.any() else float("nan")}
+            "f0_octave_miss": float(octave_off[steady].mean()) if steady.any() else float("nan")}
 
 
 def written_string_agreement(report, plan) -> float:

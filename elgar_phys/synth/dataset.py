@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from elgar_phys.atomic import atomic_open
+from elgar_phys import atomic
 from elgar_phys.errors import UsageError
 from elgar_phys.features import FeatureSpec
 from elgar_phys.synth.performer import PerformerConfig, PlayingTargets, resolve_sdf
@@ -85,18 +85,6 @@ def clip_done(out: Path, name: str) -> bool:
     return all(p.exists() for p in _paths(out, name).values())
 
 
-def _save_npy(path: Path, array: np.ndarray) -> None:
-    """np.save atomically (temporary file in the folder, then a rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_open(path, "wb") as f:
-        np.save(f, array, allow_pickle=False)
-
-
-def _write_json(path: Path, data: dict) -> None:
-    with atomic_open(path, "w") as f:
-        json.dump(data, f, indent=1)
-
-
 @dataclass
 class _Prepared:
     index: int
@@ -131,7 +119,7 @@ def prepare_clip(out: Path, i: int, cfg: BuildConfig) -> _Prepared:
                                  num_frames=plan.num_frames)
         paths["wav"].parent.mkdir(parents=True, exist_ok=True)
         write_wav(paths["wav"], audio, cfg.sample_rate)
-        _save_npy(paths["features"], feats.astype(np.float16))
+        atomic.write_npy(paths["features"], feats.astype(np.float16))
     return _Prepared(i, plan.targets, time.perf_counter() - start)
 
 
@@ -228,7 +216,7 @@ def _pin_performer(out: Path, performer: PerformerConfig) -> None:
         recorded.setdefault("hover_m", LEGACY_HOVER_M)
     else:
         out.mkdir(parents=True, exist_ok=True)
-        _write_json(build, {"performer": performer_record(performer)})
+        atomic.write_json(build, {"performer": performer_record(performer)}, indent=1)
         return
     if abs(recorded["hover_m"] - performer.hover_m) > 1e-9:
         raise UsageError(f"{out}: its clips were played with a finger hover of "
@@ -262,7 +250,7 @@ def write_manifest(out: Path, cfg: BuildConfig) -> Path:
     write_stats(out, [c["name"] for c in clips if c["split"] == "train"] or
                 [c["name"] for c in clips])
     path = out / "manifest.json"
-    _write_json(path, manifest)
+    atomic.write_json(path, manifest, indent=1)
     return path
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from elgar_phys import atomic
 from elgar_phys.errors import UsageError
 from elgar_phys.features import FeatureSpec
 
@@ -92,7 +93,7 @@ def _sound(i: int, voice: str, k: int, cfg: VariantConfig) -> tuple[np.ndarray, 
 
 def _render_clip(args: tuple[int, VariantConfig, Path]) -> tuple[str, list[dict]]:
     from elgar_phys.features import compute_features
-    from elgar_phys.synth.dataset import _save_npy, clip_name, clip_plan
+    from elgar_phys.synth.dataset import clip_name, clip_plan
 
     i, cfg, out = args
     name = clip_name(i)
@@ -104,8 +105,8 @@ def _render_clip(args: tuple[int, VariantConfig, Path]) -> tuple[str, list[dict]
         if not ((out / rel).exists() and meta.exists()):
             audio, conditions = _sound(i, voice, k, cfg)
             feats = compute_features(audio, cfg.sample_rate, cfg.features, num_frames=frames)
-            _save_npy(out / rel, feats.astype(np.float16))
-            meta.write_text(json.dumps({"conditions": conditions}))
+            atomic.write_npy(out / rel, feats.astype(np.float16))
+            atomic.write_json(meta, {"conditions": conditions})
         conditions = json.loads(meta.read_text())["conditions"]
         entries.append({"voice": voice, "features": rel.as_posix(), "conditions": conditions,
                         "frames": frames})
@@ -131,7 +132,7 @@ def render_variants(out: str | Path, cfg: VariantConfig = VariantConfig()) -> Pa
               "feature_spec": cfg.features.to_dict(), "voices": list(cfg.voices),
               "clips": dict(sorted(results.items()))}
     path = out / VARIANTS_FILE
-    path.write_text(json.dumps(record, indent=1))
+    atomic.write_json(path, record, indent=1)
     return path
 
 
@@ -140,8 +141,6 @@ def merge_variants(dataset: str | Path, variants: str | Path) -> Path:
     The set must be of the same seed, clip length and feature spec; a clip's variant must
     have as many frames as its motion."""
     from elgar_phys.dataset import load_manifest
-    from elgar_phys.synth.dataset import _write_json
-
     dataset, variants = Path(dataset), Path(variants)
     manifest = load_manifest(dataset)
     record = json.loads((variants / VARIANTS_FILE).read_text())
@@ -162,5 +161,5 @@ def merge_variants(dataset: str | Path, variants: str | Path) -> Path:
         clip["voices"] = [clip.get("voice", "")] + [e["voice"] for e in entries]
     manifest["variant_voices"] = record["voices"]
     path = dataset / "manifest.json"
-    _write_json(path, manifest)
+    atomic.write_json(path, manifest, indent=1)
     return path

@@ -10,7 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from elgar_phys.errors import UsageError
-from elgar_phys.inputs import regular_file
+from elgar_phys.inputs import AUDIO_SUFFIXES, regular_file
 from elgar_phys.motion import Motion, MotionError, load_motion
 
 # The scene's offscreen framebuffer (mjcf/common.xml: offwidth, offheight).
@@ -122,9 +122,6 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise UsageError(str(err)) from None
     print(f"wrote {out} ({backend})")
     return 0
-
-
-AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
 
 
 def _motion_files(paths: list[Path]) -> list[Path]:
@@ -405,7 +402,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     for name in commands.names():
         importlib.import_module(f"elgar_phys.commands.{name}").register(sub)
+    _verbosity_flags(parser, default=0)
+    for p in sub.choices.values():  # also after the command's name
+        _verbosity_flags(p, default=argparse.SUPPRESS)
     return parser
+
+
+def _verbosity_flags(p: argparse.ArgumentParser, default) -> None:
+    p.add_argument("-v", "--verbose", action="count", default=default,
+                   help="more messages on stderr (-vv: debugging)")
+    p.add_argument("-q", "--quiet", action="count", default=default,
+                   help="no progress bars or messages, only warnings and errors")
 
 
 def _one_line(text: str) -> str:
@@ -439,6 +446,9 @@ def _check_device(name: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from elgar_phys import log
+
+    log.configure(args.verbose - args.quiet)
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         if isinstance(getattr(args, "device", None), str):

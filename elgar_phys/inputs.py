@@ -58,6 +58,10 @@ class Limits:
 
 LIMITS = Limits()
 
+# Recordings looked for beside a motion or in a folder (any format the decoder reads is
+# accepted when named).
+AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".mp3")
+
 
 class InputError(UsageError):
     """An input file that cannot be used; one line for the user, naming the file or field."""

@@ -2,7 +2,9 @@
 
 Format (`.npz`, never pickled): AMASS-style `poses` (T,165) axis-angle [root 3, body 63, jaw 3,
 eyes 6, left hand 45, right hand 45], `trans` (T,3) m, `betas` (10,), `gender`,
-`mocap_frame_rate` (also written as `mocap_framerate`; `fps` is read too); plus `bow_dir`
+`mocap_frame_rate` (also written as `mocap_framerate`; `fps` is read too),
+`surface_model_type` "smplx" and AMASS's split keys `root_orient`, `pose_body`, `pose_jaw`,
+`pose_eye`, `pose_hand` (checked against `poses` where a file has them); plus `bow_dir`
 (T,3) unit frog→tip, `format` and `format_version`; optional `f0`, `contact_string`,
 `contact_fraction`, `audio_sha256`. A file without a bow (raw SMPL-X
 exports such as SPD-GEN's) loads with `bow_dir = None`.
@@ -183,6 +185,18 @@ def _text(name: str, value: object) -> str:
 
 
 _FRAMES = ArraySpec(("T",))
+# AMASS SMPL-X's split pose keys: (width, joints of the 55 they hold), in `poses` order.
+SPLIT_POSE_KEYS: dict[str, tuple[int, tuple[int, ...]]] = {
+    "root_orient": (3, (0,)),
+    "pose_body": (63, skeleton.BODY_JOINTS),
+    "pose_jaw": (3, (22,)),
+    "pose_eye": (6, (23, 24)),
+    "pose_hand": (90, skeleton.LEFT_HAND_JOINTS + skeleton.RIGHT_HAND_JOINTS),
+}
+SURFACE_MODEL = "smplx"
+# A split key and `poses` agree when they differ by no more than this (rad): both written as
+# float32 they are equal, and a tool that rounds one of them stays well within it.
+SPLIT_POSE_TOLERANCE = 1e-4
 # Every key a motion file may hold that this tool reads; anything else is never decompressed.
 MOTION_KEYS: dict[str, ArraySpec] = {
     "poses": ArraySpec(("T", POSE_DIM)),
@@ -194,6 +208,8 @@ MOTION_KEYS: dict[str, ArraySpec] = {
     "fps": ArraySpec(scalar=True),
     "format": ArraySpec(kinds=TEXT, scalar=True),
     "format_version": ArraySpec(kinds=NUMERIC + TEXT, scalar=True),
+    "surface_model_type": ArraySpec(kinds=TEXT, scalar=True),
+    **{key: ArraySpec(("T", width)) for key, (width, _) in SPLIT_POSE_KEYS.items()},
     "bow_dir": ArraySpec(("T", 3)),
     "f0": _FRAMES,
     "contact_string": _FRAMES,
@@ -269,6 +285,39 @@ def _frame_rate(data: dict[str, np.ndarray]):
     return first
 
 
+def split_poses(poses: np.ndarray) -> dict[str, np.ndarray]:
+    """AMASS SMPL-X's split keys of (T, 165) `poses`: root_orient (T,3), pose_body (T,63),
+    pose_jaw (T,3), pose_eye (T,6), pose_hand (T,90)."""
+    a = np.asarray(poses).reshape(len(poses), skeleton.NUM_JOINTS, 3)
+    return {key: a[:, list(joints)].reshape(len(a), width)
+            for key, (width, joints) in SPLIT_POSE_KEYS.items()}
+
+
+def _check_amass_keys(path: Path, data: dict[str, np.ndarray]) -> None:
+    """Refuse a file whose surface model is not SMPL-X or whose split keys contradict `poses`."""
+    model = _scalar(data, "surface_model_type", None)
+    if model is not None and str(model).lower() != SURFACE_MODEL:
+        _fail(f"{path}: 'surface_model_type' is {inputs.shown(model)}, expected "
+              f"{SURFACE_MODEL!r} (55 joints)")
+    poses = data["poses"]
+    if poses.dtype.kind not in NUMERIC or poses.ndim != 2 or poses.shape[1] != POSE_DIM:
+        return  # validate() names what is wrong with poses itself
+    expected = split_poses(poses.astype(np.float64))
+    for key in SPLIT_POSE_KEYS:
+        if key not in data:
+            continue
+        value = data[key]
+        if value.dtype.kind not in NUMERIC or value.shape != expected[key].shape:
+            _fail(f"{path}: '{key}' has shape {value.shape}, expected "
+                  f"{expected[key].shape} like 'poses'")
+        with np.errstate(invalid="ignore", over="ignore"):
+            diff = np.abs(value.astype(np.float64) - expected[key])
+        bad = ~(diff <= SPLIT_POSE_TOLERANCE)  # NaN counts as disagreement
+        if np.any(bad):
+            frame = int(np.argmax(bad.any(axis=1)))
+            _fail(f"{path}: '{key}' disagrees with 'poses' (first at frame {frame})")
+
+
 def load_motion(path: str | Path, bow: str | Path | np.ndarray | None = None) -> Motion:
     """Load and validate a motion file; `bow` (array or file) supplies or overrides `bow_dir`."""
     path = Path(path)
@@ -277,6 +326,7 @@ def load_motion(path: str | Path, bow: str | Path | np.ndarray | None = None) ->
         _fail(f"{path}: missing 'poses' (T,165)")
     if "trans" not in data:
         _fail(f"{path}: missing 'trans' (T,3)")
+    _check_amass_keys(path, data)
     fmt = _scalar(data, "format", None)
     if fmt is not None and str(fmt) == FORMAT_TAG:
         version = _format_version(path, data)
@@ -319,10 +369,8 @@ def save_motion(motion: Motion, path: str | Path) -> Path:
         "format": np.asarray(FORMAT_TAG),
         "format_version": np.asarray(FORMAT_VERSION),
     }
-    a = motion.axis_angles()
-    arrays["pose_body"] = a[:, 1:22].reshape(-1, 63).astype(np.float32)
-    arrays["pose_hand"] = a[:, 25:55].reshape(-1, 90).astype(np.float32)
-    arrays["root_orient"] = a[:, 0].astype(np.float32)
+    arrays["surface_model_type"] = np.asarray(SURFACE_MODEL)
+    arrays.update({k: v.astype(np.float32) for k, v in split_poses(motion.poses).items()})
     for name in ("bow_dir", "f0", "contact_string", "contact_fraction"):
         v = getattr(motion, name)
         if v is not None:

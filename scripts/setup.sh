@@ -10,4 +10,6 @@ PY="${PYTHON:-python3}"
 .venv/bin/python -m pip install -q -e ".[dev,export]"
 # torchcrepe ships its weights; its torchaudio dependency would pull CUDA, so no deps here.
 .venv/bin/python -m pip install -q --no-deps "torchcrepe==0.0.24"
+# three.js for the web view of `elgar-phys export --html` (optional: the page is not written without it).
+scripts/fetch_web_assets.sh || echo "three.js not fetched: export --html is unavailable" >&2
 echo "elgar-phys is set up in .venv"

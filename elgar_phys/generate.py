@@ -306,8 +306,8 @@ def generate_detailed(audio: str | Path | None = None,
                       warn: Callable[[str], None] | None = None,
                       progress: Callable[[str, int, int], None] | None = None) -> Generation:
     """`generate` with what happened on the way; `progress(stage, done, total)` for
-    "features" blocks and "sampling" windows. `refine`: physics guidance of the sampler
-    (`config.guide`, where the features give f0) and the post-hoc projection
+    "features" blocks, "sampling" windows and "refine" steps. `refine`: physics guidance of
+    the sampler (`config.guide`, where the features give f0) and the post-hoc projection
     (`config.refine_steps`)."""
     config = config or GenerateConfig()
     timings: dict[str, float] = {}
@@ -373,7 +373,8 @@ def generate_detailed(audio: str | Path | None = None,
             check_every=max(1, min(config.refine_round_steps, config.refine_steps)),
             objective=ObjectiveConfig(sdf_mode="linear", weights=ObjectiveWeights(
                 acceleration=config.refine_acceleration)), device=config.device,
-            repair=RepairConfig() if config.refine_repair else None),
+            repair=RepairConfig() if config.refine_repair else None,
+            on_round=stage("refine")),
             block_frames=config.refine_block_frames)
         lap("refine")
         result = Generation(refined, targets, resting, motion, info, guide, timings)

@@ -136,7 +136,8 @@ class RefineConfig:
     repair: RepairConfig | None = None  # RepairConfig() to re-pose stuck runs
     dtype: torch.dtype = torch.float32
     device: str = "cpu"
-    progress: bool = False
+    progress: bool = False  # a bar of rounds (elgar_phys.log: on a terminal only)
+    on_round: Callable[[int, int], None] | None = None  # (steps done, step budget) per round
 
 
 @dataclass
@@ -212,9 +213,9 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
     n_rounds = math.ceil(config.steps / config.check_every)
     rounds = range(n_rounds)
     if config.progress:
-        from tqdm import tqdm
+        from elgar_phys.log import bar
 
-        rounds = tqdm(rounds, desc="refine", unit="round")
+        rounds = bar(rounds, desc="refine", unit="round")
     opt = _optimizer(x, config)
     done = 0
     exact_from = n_rounds - config.exact_rounds
@@ -243,6 +244,8 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
         n = min(config.check_every, config.steps - done)
         terms = _solve(objective, x, tg, opt, n, config)
         done += n
+        if config.on_round is not None:
+            config.on_round(done, config.steps)
     else:
         _check(x, motion, targets, config, info, done, terms, jerk_limit)
     info.steps = done

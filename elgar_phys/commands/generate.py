@@ -13,6 +13,10 @@ def _run(args: argparse.Namespace) -> int:
     from elgar_phys.generate import demo_audio_path, resolve_checkpoint
     from elgar_phys.motion import save_motion
 
+    if args.audio is not None and (args.audio.is_dir() or args.audio.suffix.lower() == ".txt"):
+        return _run_batch(args)
+    if args.jobs is not None:
+        raise UsageError("--jobs applies to a folder or a .txt list of recordings")
     out = Path(args.output)
     if out.suffix != ".npz":
         raise UsageError(f"{out}: the motion file must end in .npz")
@@ -37,7 +41,9 @@ def _run(args: argparse.Namespace) -> int:
                             device=args.device, precision=args.precision,
                             **_refine_options(args))
     checkpoint = resolve_checkpoint(args.checkpoint, args.config)
-    with _Progress() as progress:
+    from elgar_phys.log import StageBars
+
+    with StageBars() as progress:
         result = generate_detailed(args.audio, args.features, checkpoint, config,
                                    refine=args.refine, warn=_warn, progress=progress)
     motion = result.motion
@@ -66,6 +72,101 @@ def _run(args: argparse.Namespace) -> int:
         # The file as written (its float32 poses), as `check` will read it.
         print(_check_table(load_motion(out), audio, out, args))
     return 0
+
+
+def _run_batch(args: argparse.Namespace) -> int:
+    """Many recordings, one model load: a line per recording, a table, summary.json."""
+    import time
+
+    from elgar_phys.batch import BatchConfig, batch_inputs, run_batch, write_summary
+    from elgar_phys.generate import GenerateConfig, resolve_checkpoint
+    from elgar_phys.log import StageBars
+
+    out = Path(args.output)
+    for flag, given in (("--features", args.features), ("--json", args.json)):
+        if given is not None:
+            raise UsageError(f"{flag} is for one recording; a batch writes each check's "
+                             "report to OUTDIR/<name>.json")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: a batch writes into a folder, and this is a file")
+    if not out.parent.is_dir():
+        raise UsageError(f"{out.parent}: output folder's parent does not exist")
+    if args.jobs is not None and args.jobs < 1:
+        raise UsageError("--jobs must be at least 1")
+    recordings = batch_inputs(args.audio)
+    generate = GenerateConfig(seed=args.seed, guidance=args.guidance, steps=args.steps,
+                              device=args.device, precision=args.precision,
+                              **_refine_options(args))
+    checkpoint = resolve_checkpoint(args.checkpoint, args.config)
+    config = BatchConfig(generate=generate, checkpoint=checkpoint, refine=args.refine,
+                         check=not args.no_check, with_mujoco=not args.no_mujoco,
+                         jobs=args.jobs or 1)
+    start = time.perf_counter()
+    results: list = [None] * len(recordings)
+    width = len(str(len(recordings)))
+    with StageBars() as bars:
+        for i, result in run_batch(recordings, out, config, progress=bars):
+            bars.close()
+            results[i] = result
+            print(f"[{i + 1:>{width}}/{len(recordings)}] {_result_line(result)}", flush=True)
+            for line in result.warnings:
+                _warn_line(line if line.startswith("warning") else f"warning: "
+                           f"{Path(result.input).name}: {line}")
+            if result.status == "error":
+                print(f"elgar-phys: error: {result.error}", file=sys.stderr)
+    summary = write_summary(results, out, config, time.perf_counter() - start)
+    print(_result_table(results))
+    counts = {s: sum(r.status == s for r in results)
+              for s in ("passed", "failed", "written", "error")}
+    done = sum(r.skipped for r in results)
+    said = [f"{counts['passed']} pass", f"{counts['failed']} fail"]
+    if counts["written"]:
+        said.append(f"{counts['written']} unchecked")
+    said.append(f"{counts['error']} unreadable")
+    if done:
+        said.append(f"{done} done earlier")
+    print(f"{len(results)} recordings: {', '.join(said)}; wrote {summary}")
+    return 0 if all(r.ok for r in results) else 1
+
+
+_STATUS = {"passed": "PASS", "failed": "FAIL", "written": "written", "error": "ERROR"}
+
+
+def _figures(result) -> str:
+    parts = []
+    if result.fcd_mm is not None:
+        parts.append(f"FCD {result.fcd_mm:.2f} mm")
+    if result.bsd_mm is not None:
+        parts.append(f"BSD {result.bsd_mm:.2f} mm")
+    if result.implied_pitch is not None:
+        parts.append(f"implied pitch {result.implied_pitch:.1%}")
+    return "  ".join(parts)
+
+
+def _result_line(result) -> str:
+    name = Path(result.input).name
+    if result.status == "error":
+        return f"{name}  ERROR  {result.error}"
+    when = "done earlier" if result.skipped else f"{result.seconds:.1f} s"
+    return (f"{name} -> {result.output}  {_STATUS[result.status]}  {_figures(result)}  "
+            f"({result.num_frames} frames, {when})")
+
+
+def _result_table(results: list) -> str:
+    name_w = max(len("recording"), *(len(Path(r.input).name) for r in results))
+    rows = [f"{'recording':<{name_w}}  {'verdict':<7}  {'frames':>6}  {'FCD mm':>7}  "
+            f"{'BSD mm':>7}  {'implied pitch':>13}  {'seconds':>7}"]
+
+    def cell(value, spec: str, width: int) -> str:
+        return f"{'—' if value is None else format(value, spec):>{width}}"
+
+    for r in results:
+        seconds = "earlier" if r.skipped else f"{r.seconds:.1f}"
+        rows.append(f"{Path(r.input).name:<{name_w}}  {_STATUS[r.status]:<7}  "
+                    f"{cell(r.num_frames, 'd', 6)}  {cell(r.fcd_mm, '.2f', 7)}  "
+                    f"{cell(r.bsd_mm, '.2f', 7)}  {cell(r.implied_pitch, '.1%', 13)}  "
+                    f"{seconds:>7}")
+    return "\n".join(rows)
 
 
 def _check_table(motion, audio, out: Path, args: argparse.Namespace) -> str:
@@ -111,37 +212,23 @@ def _warn(message: str) -> None:
     print(f"warning: {message}", file=sys.stderr)
 
 
-class _Progress:
-    """One tqdm bar per stage (features blocks, sampled windows), on stderr."""
-
-    def __enter__(self):
-        self.bars: dict = {}
-        return self
-
-    def __call__(self, stage: str, done: int, total: int) -> None:
-        from tqdm import tqdm
-
-        bar = self.bars.get(stage)
-        if bar is None:
-            bar = self.bars[stage] = tqdm(total=total, desc=stage, leave=False,
-                                          disable=None)
-        bar.update(done - bar.n)
-
-    def __exit__(self, *exc) -> None:
-        for bar in self.bars.values():
-            bar.close()
-
-
 def register(subparsers) -> None:
     from elgar_phys.generate import GenerateConfig
     from elgar_phys.guidance import GuidanceConfig
 
     p = subparsers.add_parser(
         "generate", help="generate the performer's motion for a cello recording",
-        description="With no AUDIO, the shipped demo recording is used.")
+        description="With no AUDIO, the shipped demo recording is used. AUDIO may be a folder "
+                    "of recordings or a .txt list of them (one path a line): then -o names "
+                    "the folder that gets <name>.npz and <name>.json for each, and "
+                    "summary.json; recordings done by an earlier run are skipped. Exit 0: "
+                    "every motion passes its check; 1: some fail it or could not be read; "
+                    "2: unusable arguments.")
     p.add_argument("audio", type=Path, nargs="?", default=None,
-                   help="recording (wav, flac, ogg, mp3, ...); default: the demo")
-    p.add_argument("-o", "--output", type=Path, required=True, help="motion .npz to write")
+                   help="recording (wav, flac, ogg, mp3, ...), a folder of them or a .txt "
+                        "list; default: the demo")
+    p.add_argument("-o", "--output", type=Path, required=True,
+                   help="motion .npz to write (a folder for a batch)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--guidance", type=float, default=GenerateConfig.guidance,
                    help=f"classifier-free guidance w (default {GenerateConfig.guidance:g})")
@@ -183,4 +270,7 @@ def register(subparsers) -> None:
                    help="the check's full report (as `check --json` writes it)")
     p.add_argument("--no-mujoco", action="store_true",
                    help="check with the warp kernels only (no MuJoCo cross-check)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="with a folder or list: recordings in N worker processes, each "
+                        "loading the model once (default 1)")
     p.set_defaults(func=_run)

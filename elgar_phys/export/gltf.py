@@ -174,6 +174,7 @@ class PosedMotion:
     rest: np.ndarray  # (55, 3) rest joints, SMPL-X canonical frame
     local: np.ndarray  # (T, 55, 3, 3) local joint rotations, root in glTF axes
     root: np.ndarray  # (T, 3) pelvis position, glTF axes
+    joints: np.ndarray  # (T, 55, 3) world joint positions, glTF axes
     frog: np.ndarray  # (T, 3), glTF axes
     bow: np.ndarray | None  # (T, 3, 3) bow frame in glTF axes, None without a bow
 
@@ -192,7 +193,8 @@ def pose_for_export(motion: Motion, cello: CelloGeometry | None = None,
     if motion.bow_dir is not None:
         frame = C @ bow_frame(motion.bow_dir, cello.bow_stick_side)
     return PosedMotion(rest=body.joints_rest_np, local=local,
-                       root=fk.joints[:, 0].numpy() @ C.T, frog=fk.frog.numpy() @ C.T, bow=frame)
+                       root=fk.joints[:, 0].numpy() @ C.T, joints=fk.joints.numpy() @ C.T,
+                       frog=fk.frog.numpy() @ C.T, bow=frame)
 
 
 def _body_meshes(rest: np.ndarray, detail: MeshDetail) -> dict[str, tuple[trimesh.Trimesh,
@@ -247,13 +249,14 @@ def _cello_meshes(cello: CelloGeometry, detail: MeshDetail) -> dict[str, trimesh
 
 
 def build_gltf(motion: Motion, options: ExportOptions | None = None,
-               detail: MeshDetail = MeshDetail(), audio_uri: str | None = None
-               ) -> pygltflib.GLTF2:
-    """The glTF document of `motion` (its binary buffer set as the document's blob)."""
+               detail: MeshDetail = MeshDetail(), audio_uri: str | None = None,
+               posed: PosedMotion | None = None) -> pygltflib.GLTF2:
+    """The glTF document of `motion` (its binary buffer set as the document's blob);
+    `posed` is `pose_for_export(motion)` where the caller has it already."""
     options = options or ExportOptions()
     cello = default_cello()
     bow_geom = BowGeometry()
-    posed = pose_for_export(motion, cello, bow_geom)
+    posed = posed or pose_for_export(motion, cello, bow_geom)
     b = _Builder()
     doc = b.doc
     extras = {"frames": motion.num_frames, "fps": float(motion.fps),

@@ -197,3 +197,28 @@ def test_real_sample_round_trip(tmp_path):
     motion = load_motion(REFERENCE / "cello01_smplx.npz")
     out = write_export(motion, tmp_path / "cello01.glb")
     assert_round_trip(motion, out, [0, 100, 333, motion.num_frames - 1])
+
+
+def test_cli_export_and_its_errors(tmp_path, capsys):
+    from elgar_phys.cli import main
+    from elgar_phys.export.html import web_assets_present
+
+    demo = str(demo_motion_path())
+    html = ["--html", str(tmp_path / "a.html")] if web_assets_present() else []
+    assert main(["export", demo, "-o", str(tmp_path / "a.glb"), "--capsules", *html]) == 0
+    assert_round_trip(load_motion(demo), tmp_path / "a.glb", [0, 5])
+    written = sorted(p.name for p in tmp_path.iterdir())
+    assert written == (["a.glb", "a.html"] if html else ["a.glb"])
+    capsys.readouterr()
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a motion")
+    glb = ["-o", str(tmp_path / "x.glb")]
+    for argv in (["export", demo, "-o", str(tmp_path / "x.fbx")],
+                 ["export", str(bad), *glb],
+                 ["export", demo, *glb, "--html", str(tmp_path / "x.htm")],
+                 ["export", demo, *glb, "--audio", str(tmp_path / "no.wav")],
+                 ["export", demo]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("elgar-phys: error:"), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*written, "bad.npz"])

@@ -12,11 +12,13 @@ FLAG_NAMES = {"ExportOptions.audio": "--audio", "ExportOptions.bow": "--no-bow",
               "ExportOptions.cello": "--no-cello", "ExportOptions.capsules": "--capsules"}
 
 
+DESCRIPTION = ("The format follows the output's suffix: .glb .gltf .bvh .usd .usda .usdc .html. "
+               "Units, axes and rest pose per format: docs/export.md.")
+
+
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "export", help="a motion as glTF/GLB, BVH, USD or a web page that plays it",
-        description="The format follows the output's suffix: .glb .gltf .bvh .usd .usda .usdc "
-                    ".html. Units, axes and rest pose per format: docs/export.md.")
+    p = subparsers.add_parser("export", description=DESCRIPTION,
+                              help="a motion as glTF/GLB, BVH, USD or a web page that plays it")
     p.add_argument("motion", type=Path, help="motion .npz")
     p.add_argument("-o", "--output", type=Path, default=None,
                    help="output file (.glb, .gltf, .bvh, .usd, .usda, .usdc or .html)")

@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
+from export_motions import REAL_SAMPLE_FRAMES, project_fk, random_motion, real_sample
 
 from elgar_phys import skeleton
 from elgar_phys.cli import demo_motion_path
 from elgar_phys.export import ExportOptions, write_export
-from elgar_phys.kinematics import BodyModel
 from elgar_phys.motion import Motion, load_motion
 
 bvh = pytest.importorskip("bvh")
@@ -83,15 +82,6 @@ def _pose_bvh(text: str) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], 
     return pos, ends, mocap.frame_time, mocap.nframes
 
 
-def _random_motion(t: int = 40, fps: float = 60.0, seed: int = 7) -> Motion:
-    """Large joint angles (through Euler gimbal lock), an odd body shape, a bow."""
-    rng = np.random.default_rng(seed)
-    poses = rng.normal(0.0, 0.8, (t, 165))
-    poses[t // 2, 3:6] = [np.pi / 2, 0.0, 0.0]  # the left hip at ZXY's gimbal lock
-    return Motion(poses=poses, trans=rng.normal(0.0, 0.3, (t, 3)), betas=rng.normal(0, 1.5, 10),
-                  fps=fps, gender="female", bow_dir=rng.normal(size=(t, 3)))
-
-
 def _assert_round_trip(motion: Motion, path, frames) -> None:
     write_export(motion, path)
     pos, ends, frame_time, n = _pose_bvh(path.read_text())
@@ -99,10 +89,7 @@ def _assert_round_trip(motion: Motion, path, frames) -> None:
     assert frame_time == pytest.approx(1.0 / motion.fps, rel=1e-8)
     assert set(pos) == set(skeleton.JOINT_NAMES) | ({"bow"} if motion.bow_dir is not None
                                                      else set())
-    body = BodyModel.from_betas(motion.betas, dtype=torch.float64)
-    fk = body(motion.rotation_matrices(torch.float64),
-              torch.as_tensor(motion.trans, dtype=torch.float64),
-              None if motion.bow_dir is None else torch.as_tensor(motion.bow_dir))
+    fk = project_fk(motion)
     joints = np.stack([pos[n] for n in skeleton.JOINT_NAMES], 1) @ TO_WORLD.T
     err = np.abs(joints[frames] - fk.joints.numpy()[frames]).max()
     assert err < 1e-3, f"joints off by {err * 1e3:.3f} mm"
@@ -124,19 +111,17 @@ def test_demo_round_trip(tmp_path):
 
 
 def test_random_motion_round_trip(tmp_path):
-    motion = _random_motion()
+    motion = random_motion()
     _assert_round_trip(motion, tmp_path / "random.bvh", frames=slice(None))
 
 
 def test_real_sample_round_trip(tmp_path, spd_dir):
-    motion = load_motion(spd_dir / "cello01_smplx.npz",
-                         bow=spd_dir / "cello01_bow_contact_instrument_frame.npz")
-    _assert_round_trip(motion, tmp_path / "cello01.bvh", frames=[0, 200, 400, 658])
+    _assert_round_trip(real_sample(spd_dir), tmp_path / "cello01.bvh", REAL_SAMPLE_FRAMES)
 
 
 def test_hierarchy_offsets_and_rest_pose(tmp_path):
     """OFFSETs are the betas' rest offsets in cm; channels as documented."""
-    motion = _random_motion(t=3)
+    motion = random_motion(t=3)
     path = write_export(motion, tmp_path / "m.bvh")
     mocap = bvh.Bvh(path.read_text())
     rest = skeleton.rest_joints(motion.betas)
@@ -150,7 +135,7 @@ def test_hierarchy_offsets_and_rest_pose(tmp_path):
 
 
 def test_without_bow(tmp_path):
-    motion = _random_motion(t=4)
+    motion = random_motion(t=4)
     _assert_round_trip(Motion(poses=motion.poses, trans=motion.trans, betas=motion.betas,
                               fps=motion.fps), tmp_path / "nobow.bvh", frames=slice(None))
     write_export(motion, tmp_path / "off.bvh", ExportOptions(bow=False))

@@ -32,15 +32,12 @@ import torch
 import trimesh
 
 from elgar_phys import atomic, skeleton
-from elgar_phys.bow import BowGeometry, bow_frame, bow_segments
+from elgar_phys.bow import BowGeometry, bow_segments
 from elgar_phys.cello import CelloGeometry, default_cello
 from elgar_phys.export import ExportError, ExportOptions
-from elgar_phys.kinematics import BodyModel
+from elgar_phys.export.posing import Z_UP_TO_Y_UP, PosedMotion, pose_for_export
 from elgar_phys.motion import Motion
 from elgar_phys.rotations import matrix_to_quaternion
-
-# Project world (+Z up) -> glTF (+Y up).
-Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
 # sRGB colours of the scene's materials (the MuJoCo scene's palette).
 COLOURS: dict[str, tuple[float, float, float]] = {
@@ -165,36 +162,6 @@ def _sign_continuous(q: np.ndarray) -> np.ndarray:
 def _xyzw(rotations: np.ndarray) -> np.ndarray:
     wxyz = matrix_to_quaternion(torch.as_tensor(rotations)).numpy()
     return _sign_continuous(wxyz[..., [1, 2, 3, 0]])
-
-
-@dataclass(frozen=True)
-class PosedMotion:
-    """What the export animates, in glTF axes: local joint rotations, the root, the bow."""
-
-    rest: np.ndarray  # (55, 3) rest joints, SMPL-X canonical frame
-    local: np.ndarray  # (T, 55, 3, 3) local joint rotations, root in glTF axes
-    root: np.ndarray  # (T, 3) pelvis position, glTF axes
-    joints: np.ndarray  # (T, 55, 3) world joint positions, glTF axes
-    frog: np.ndarray  # (T, 3), glTF axes
-    bow: np.ndarray | None  # (T, 3, 3) bow frame in glTF axes, None without a bow
-
-
-def pose_for_export(motion: Motion, cello: CelloGeometry | None = None,
-                    bow: BowGeometry | None = None) -> PosedMotion:
-    """Pose `motion` by the project's FK and express it in glTF's axes."""
-    cello = cello or default_cello()
-    body = BodyModel.from_betas(motion.betas, bow=bow, dtype=torch.float64)
-    local = motion.rotation_matrices(torch.float64)
-    fk = body(local, torch.as_tensor(motion.trans, dtype=torch.float64))
-    C = Z_UP_TO_Y_UP
-    local = local.numpy().copy()
-    local[:, 0] = C @ local[:, 0]
-    frame = None
-    if motion.bow_dir is not None:
-        frame = C @ bow_frame(motion.bow_dir, cello.bow_stick_side)
-    return PosedMotion(rest=body.joints_rest_np, local=local,
-                       root=fk.joints[:, 0].numpy() @ C.T, joints=fk.joints.numpy() @ C.T,
-                       frog=fk.frog.numpy() @ C.T, bow=frame)
 
 
 def _body_meshes(rest: np.ndarray, detail: MeshDetail) -> dict[str, tuple[trimesh.Trimesh,

@@ -25,7 +25,8 @@ import numpy as np
 
 from elgar_phys import atomic
 from elgar_phys.export import ExportError, ExportOptions
-from elgar_phys.export.gltf import build_gltf, glb_bytes, pose_for_export
+from elgar_phys.export.gltf import build_gltf, glb_bytes
+from elgar_phys.export.posing import pose_for_export
 from elgar_phys.motion import Motion
 
 THREE_VERSION = "0.160.1"

@@ -95,6 +95,15 @@ def test_cello_meshes_and_audio(tmp_path):
     asset = audio.GetFilePathAttr().Get()
     assert asset.resolvedPath and open(asset.resolvedPath, "rb").read(4) == b"RIFF"
     assert audio.GetAuralModeAttr().Get() == UsdMedia.Tokens.nonSpatial
+    assert audio.GetStartTimeAttr().Get() == 0
+
+
+def test_crate_stays_at_the_widely_read_version(tmp_path):
+    """No value in the file forces usd-core to upgrade the crate past 0.8 (which older USD
+    readers cannot open)."""
+    path = write_export(random_motion(t=2), tmp_path / "m.usdc", ExportOptions(audio=DEMO_WAV))
+    major, minor = path.read_bytes()[8:10]
+    assert (major, minor) <= (0, 8)
 
 
 def test_options_leave_out_bow_and_cello(tmp_path):

@@ -149,7 +149,8 @@ def _audio(stage: Usd.Stage, root: Sdf.Path, audio: Path, out: Path) -> None:
     prim.CreateFilePathAttr(Sdf.AssetPath(Path(relative).as_posix()))
     prim.CreateAuralModeAttr(UsdMedia.Tokens.nonSpatial)
     prim.CreatePlaybackModeAttr(UsdMedia.Tokens.onceFromStart)
-    prim.CreateStartTimeAttr(Sdf.TimeCode(0.0))
+    # startTime is left at its default, time code 0: an authored timecode value would need a
+    # newer crate version than many USD readers open.
     prim.CreateMediaOffsetAttr(0.0)
 
 

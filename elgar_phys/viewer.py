@@ -9,22 +9,29 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from elgar_phys import atomic
+from elgar_phys.framing import FramingConfig, framing_view
+from elgar_phys.log import bar
 from elgar_phys.motion import Motion
+
+# The camera that is not fixed in the scene: it frames the motion's performer and the cello
+# (elgar_phys.framing). The scene's own "front" camera is a fixed guess for the default body.
+FRAMED_CAMERA = "front"
 
 
 @dataclass
 class RenderConfig:
-    camera: str = "front"
+    camera: str = FRAMED_CAMERA
     smplx_model_dir: str | None = None
     width: int = 1280
     height: int = 720
     crf: int = 20
+    framing: FramingConfig = field(default_factory=FramingConfig)
 
 
 def _posed_frames(motion: Motion, smplx_model_dir: str | None = None):
@@ -36,27 +43,42 @@ def _posed_frames(motion: Motion, smplx_model_dir: str | None = None):
 
 def render_frames(motion: Motion, config: RenderConfig, frames: list[int] | None = None,
                   progress: bool = True):
-    """Yield RGB frames (H, W, 3) uint8 of the motion seen from a named camera."""
+    """Yield RGB frames (H, W, 3) uint8 of the motion seen from a named camera ("front":
+    one that frames this motion's performer and cello, `camera_for`)."""
     import mujoco
-    from tqdm import tqdm
 
     model, qpos = _posed_frames(motion, config.smplx_model_dir)
-    if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, config.camera) < 0:
-        names = [model.camera(i).name for i in range(model.ncam)]
-        raise ValueError(f"unknown camera '{config.camera}'; choose from {', '.join(names)}")
+    camera = camera_for(motion, model, config)
     data = mujoco.MjData(model)
     renderer = mujoco.Renderer(model, config.height, config.width)
     renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
     indices = list(range(motion.num_frames)) if frames is None else frames
     try:
-        for i in tqdm(indices, desc="render", unit="frame", disable=not progress):
+        for i in bar(indices, desc="render", unit="frame") if progress else indices:
             data.qpos[:] = qpos[i]
             mujoco.mj_kinematics(model, data)
             mujoco.mj_camlight(model, data)  # cameras are placed here, not in mj_kinematics
-            renderer.update_scene(data, camera=config.camera)
+            renderer.update_scene(data, camera=camera)
             yield renderer.render()
     finally:
         renderer.close()
+
+
+def camera_for(motion: Motion, model, config: RenderConfig):
+    """What `Renderer.update_scene` takes for `config.camera`: a scene camera's name, or for
+    FRAMED_CAMERA a free `MjvCamera` framing the motion (the scene's free-camera field of
+    view, the picture's aspect)."""
+    import mujoco
+
+    if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, config.camera) < 0:
+        names = [model.camera(i).name for i in range(model.ncam)]
+        raise ValueError(f"unknown camera '{config.camera}'; choose from {', '.join(names)}")
+    if config.camera != FRAMED_CAMERA:
+        return config.camera
+    camera = mujoco.MjvCamera()
+    framing_view(motion, float(model.vis.global_.fovy), config.width / config.height,
+                 config.framing, config.smplx_model_dir).apply(camera)
+    return camera
 
 
 def render_png(motion: Motion, out: Path, frame: int, config: RenderConfig) -> Path:
@@ -166,7 +188,13 @@ def view(motion: Motion, audio: Path | None = None, loop: bool = True,
     data = mujoco.MjData(model)
     playback = _Playback()
     frame = 0
+    # The window's first picture frames the performer and the cello; the mouse moves on
+    # from there. The window's shape is not known before it opens: a 16:9 guess.
+    view_at_start = framing_view(motion, float(model.vis.global_.fovy), 16 / 9,
+                                 smplx_model_dir=smplx_model_dir)
     with mujoco.viewer.launch_passive(model, data, key_callback=playback.key) as handle:
+        with handle.lock():
+            view_at_start.apply(handle.cam)
         player = _start_audio(audio, 0.0)
         start = time.perf_counter()
         while handle.is_running():

@@ -64,11 +64,12 @@ def bars_enabled() -> bool:
 
 
 def bar(iterable: Iterable | None = None, **tqdm_options: Any):
-    """A tqdm bar on stderr, disabled unless `bars_enabled()`."""
+    """A tqdm bar on stderr, disabled unless `bars_enabled()` (or by `disable=True`)."""
     from tqdm import tqdm
 
     tqdm_options.setdefault("leave", False)
-    return tqdm(iterable, disable=not bars_enabled(), file=sys.stderr, **tqdm_options)
+    disable = bool(tqdm_options.pop("disable", False)) or not bars_enabled()
+    return tqdm(iterable, disable=disable, file=sys.stderr, **tqdm_options)
 
 
 class StageBars:

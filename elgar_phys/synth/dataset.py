@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import multiprocessing as mp
 import os
-import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
@@ -27,6 +27,8 @@ from elgar_phys import atomic
 from elgar_phys.errors import UsageError
 from elgar_phys.features import FeatureSpec
 from elgar_phys.synth.performer import PerformerConfig, PlayingTargets, resolve_sdf
+
+log = logging.getLogger(__name__)
 
 DATASET_FORMAT = "elgar-phys-dataset"
 DATASET_VERSION = 1
@@ -162,7 +164,8 @@ def _perform_and_save(out: Path, batch: list[_Prepared], cfg: PerformerConfig) -
 
 def build_dataset(out: str | Path, cfg: BuildConfig = BuildConfig()) -> Path:
     """Build (or finish) the dataset in `out`; returns the manifest's path."""
-    from tqdm import tqdm
+    from elgar_phys.log import bar as progress_bar
+    from elgar_phys.log import bars_enabled
 
     out = Path(out)
     _pin_performer(out, cfg.performer)
@@ -171,8 +174,9 @@ def build_dataset(out: str | Path, cfg: BuildConfig = BuildConfig()) -> Path:
     performer = replace(cfg.performer, device=cfg.device, fps=cfg.fps)
     n = cfg.num_clips
     todo = [i for i in range(n) if not clip_done(out, clip_name(i))]
-    bar = tqdm(total=n, initial=n - len(todo), desc="clips", unit="clip",
-               disable=not cfg.progress)
+    drawn = cfg.progress and bars_enabled()
+    bar = progress_bar(total=n, initial=n - len(todo), desc="clips", unit="clip", leave=True,
+                       disable=not drawn)
     batch: list[_Prepared] = []
     started = time.perf_counter()
     done = [n - len(todo)]
@@ -183,10 +187,10 @@ def build_dataset(out: str | Path, cfg: BuildConfig = BuildConfig()) -> Path:
         _perform_and_save(out, batch, performer)
         bar.update(len(batch))
         done[0] += len(batch)
-        if not cfg.progress:  # one line per solve instead of the bars
-            print(f"{done[0]}/{n} clips: {len(batch)} clips, {frames} frames solved in "
-                  f"{time.perf_counter() - t:.1f} s ({time.perf_counter() - started:.0f} s "
-                  "so far)", file=sys.stderr, flush=True)
+        if not drawn:  # one line per solve instead of the bar
+            log.info("%d/%d clips: %d clips, %d frames solved in %.1f s (%.0f s so far)",
+                     done[0], n, len(batch), frames, time.perf_counter() - t,
+                     time.perf_counter() - started)
         batch.clear()
 
     clips = _prepared(out, todo, cfg)

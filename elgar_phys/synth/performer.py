@@ -907,9 +907,9 @@ def _optimise(clips: list[PlayingTargets], cfg: PerformerConfig,
     terms: dict[str, torch.Tensor] = {}
     iterator = range(cfg.iterations)
     if cfg.progress:
-        from tqdm import tqdm
+        from elgar_phys.log import bar
 
-        iterator = tqdm(iterator, desc=f"perform {T} frames", unit="it")
+        iterator = bar(iterator, desc=f"perform {T} frames", unit="it")
     for it in iterator:
         opt.zero_grad()
         local = apply_deltas(base, delta, PERFORMER_JOINTS)

@@ -121,3 +121,28 @@ def test_missing_audio_is_refused_and_nothing_written(tmp_path):
     with pytest.raises(ExportError, match="no such recording"):
         write_export(random_motion(t=2), out, ExportOptions(audio=tmp_path / "none.wav"))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_capsule_body_follows_the_joints(tmp_path):
+    """Each capsule's ends, from the stage's own transforms, sit where the FK puts them."""
+    motion = random_motion(t=4)
+    stage = _round_trip(motion, tmp_path / "caps.usdc", frames=[0, 3],
+                        options=ExportOptions(capsules=True, cello=False))
+    fk = project_fk(motion)
+    caps, boxes = skeleton.collision_shapes(skeleton.rest_joints(motion.betas))
+    for t in (0, 3):
+        cache = UsdGeom.XformCache(Usd.TimeCode(t))
+        for c in caps:
+            prim = stage.GetPrimAtPath(f"/cellist/Capsules/{skeleton.JOINT_NAMES[c.body]}/{c.name}")
+            capsule = UsdGeom.Capsule(prim)
+            m = np.array(cache.GetLocalToWorldTransform(prim))
+            half = capsule.GetHeightAttr().Get() / 2 * m[0, :3]
+            R, p = fk.rotations.numpy()[t, c.body], fk.joints.numpy()[t, c.body]
+            np.testing.assert_allclose(m[3, :3] - half, p + R @ np.array(c.start), atol=1e-6)
+            np.testing.assert_allclose(m[3, :3] + half, p + R @ np.array(c.end), atol=1e-6)
+            assert capsule.GetRadiusAttr().Get() == pytest.approx(c.radius)
+        for b in boxes:
+            prim = stage.GetPrimAtPath(f"/cellist/Capsules/{skeleton.JOINT_NAMES[b.body]}/{b.name}")
+            m = np.array(cache.GetLocalToWorldTransform(prim))
+            R, p = fk.rotations.numpy()[t, b.body], fk.joints.numpy()[t, b.body]
+            np.testing.assert_allclose(m[3, :3], p + R @ np.array(b.center), atol=1e-6)

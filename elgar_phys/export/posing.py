@@ -30,6 +30,7 @@ class PosedMotion:
     local: np.ndarray  # (T, 55, 3, 3) local joint rotations, the root's in the format's axes
     root: np.ndarray  # (T, 3) pelvis position
     joints: np.ndarray  # (T, 55, 3) world joint positions
+    world_rotations: np.ndarray  # (T, 55, 3, 3) world orientation of each joint's frame
     frog: np.ndarray  # (T, 3)
     bow: np.ndarray | None  # (T, 3, 3) bow frame, None without a bow
     bow_length: float  # frog→tip, m
@@ -52,4 +53,5 @@ def pose_for_export(motion: Motion, cello: CelloGeometry | None = None,
         frame = C @ bow_frame(motion.bow_dir, cello.bow_stick_side)
     return PosedMotion(rest=body.joints_rest_np, local=local,
                        root=fk.joints[:, 0].numpy() @ C.T, joints=fk.joints.numpy() @ C.T,
+                       world_rotations=C @ fk.rotations.numpy(),
                        frog=fk.frog.numpy() @ C.T, bow=frame, bow_length=body.bow.length)

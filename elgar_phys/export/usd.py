@@ -15,12 +15,14 @@ Under the default prim (`ExportOptions.name`):
 - `Cello`: the instrument's meshes (`cello.cello_meshes`) and its four strings as curves, static.
 - `Audio` (SpatialAudio, non-spatial, from time code 0) naming the recording, by a path relative
   to the file, when `ExportOptions.audio` is given.
-The capsule body of the physics is not written here (`ExportOptions.capsules` is ignored).
+- `Capsules` (with `ExportOptions.capsules`): the physics' capsule body, one Xform per joint
+  animated to that joint's world frame, holding its capsules and palm boxes as native gprims.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -49,17 +51,30 @@ def joint_paths() -> list[str]:
     return paths
 
 
+def _matrices(rotations: np.ndarray, translations: np.ndarray) -> Vt.Matrix4dArray:
+    """USD's row-vector matrices of x -> R x + t, for (N, 3, 3) R and (N, 3) t."""
+    m = np.zeros((len(rotations), 4, 4))
+    m[:, :3, :3] = np.swapaxes(rotations, -1, -2)
+    m[:, 3, :3] = translations
+    m[:, 3, 3] = 1.0
+    return Vt.Matrix4dArray.FromNumpy(m)
+
+
 def _matrix(rotation: np.ndarray, translation: np.ndarray) -> Gf.Matrix4d:
-    """USD's row-vector matrix of x -> R x + t."""
-    m = np.eye(4)
-    m[:3, :3] = rotation.T
-    m[3, :3] = translation
-    return Gf.Matrix4d(m.tolist())
+    return _matrices(rotation[None], np.asarray(translation)[None])[0]
 
 
 def _xyzw(rotations: np.ndarray) -> np.ndarray:
     wxyz = matrix_to_quaternion(torch.as_tensor(rotations)).numpy()
     return np.ascontiguousarray(wxyz[..., [1, 2, 3, 0]], dtype=np.float32)
+
+
+def _animate(attribute: Usd.Attribute, values: Iterable[object]) -> None:
+    """One time sample per frame (time code = frame), authored in one change block: setting
+    values there is safe, and it spares a change notice per sample."""
+    with Sdf.ChangeBlock():
+        for t, value in enumerate(values):
+            attribute.Set(value, Usd.TimeCode(t))
 
 
 def _skeleton(stage: Usd.Stage, root: Sdf.Path, posed: PosedMotion) -> None:
@@ -69,11 +84,11 @@ def _skeleton(stage: Usd.Stage, root: Sdf.Path, posed: PosedMotion) -> None:
     rest = posed.rest
     parents = np.asarray(skeleton.PARENTS)
     offsets = rest - np.where(parents[:, None] >= 0, rest[np.maximum(parents, 0)], 0.0)
-    eye = np.eye(3)
+    eye = np.broadcast_to(np.eye(3), (skeleton.NUM_JOINTS, 3, 3))
     skel.CreateJointsAttr(joints)
     skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.JOINT_NAMES)))
-    skel.CreateRestTransformsAttr(Vt.Matrix4dArray([_matrix(eye, o) for o in offsets]))
-    skel.CreateBindTransformsAttr(Vt.Matrix4dArray([_matrix(eye, p) for p in rest]))
+    skel.CreateRestTransformsAttr(_matrices(eye, offsets))
+    skel.CreateBindTransformsAttr(_matrices(eye, rest))
 
     anim = UsdSkel.Animation.Define(stage, skel.GetPath().AppendChild("Animation"))
     anim.CreateJointsAttr(joints)
@@ -83,9 +98,8 @@ def _skeleton(stage: Usd.Stage, root: Sdf.Path, posed: PosedMotion) -> None:
     quats = _xyzw(posed.local)
     trans = np.broadcast_to(offsets, (len(quats), *offsets.shape)).astype(np.float32)
     trans[:, 0] = posed.root
-    for t in range(len(quats)):
-        rotations.Set(Vt.QuatfArray.FromNumpy(quats[t]), Usd.TimeCode(t))
-        translations.Set(Vt.Vec3fArray.FromNumpy(trans[t]), Usd.TimeCode(t))
+    _animate(rotations, (Vt.QuatfArray.FromNumpy(q) for q in quats))
+    _animate(translations, (Vt.Vec3fArray.FromNumpy(v) for v in trans))
     UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets(
         [anim.GetPath()])
     UsdSkel.BindingAPI.Apply(skel_root.GetPrim()).CreateSkeletonRel().SetTargets(
@@ -97,7 +111,7 @@ def _capsule_along(stage: Usd.Stage, path: Sdf.Path, start: np.ndarray, end: np.
     """A capsule from `start` to `end` in its parent's frame (USD capsules lie on one axis)."""
     axis = end - start
     length = float(np.linalg.norm(axis))
-    x = axis / length
+    x = axis / length if length > 1e-9 else np.array([1.0, 0.0, 0.0])  # a sphere
     hint = np.array([0.0, 0.0, 1.0]) if abs(x[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
     z = hint - (hint @ x) * x
     z /= np.linalg.norm(z)
@@ -111,12 +125,35 @@ def _capsule_along(stage: Usd.Stage, path: Sdf.Path, start: np.ndarray, end: np.
 
 def _bow(stage: Usd.Stage, root: Sdf.Path, posed: PosedMotion, bow: BowGeometry) -> None:
     xform = UsdGeom.Xform.Define(stage, root.AppendChild("Bow"))
-    op = xform.AddTransformOp()
-    for t in range(len(posed.frog)):
-        op.Set(_matrix(posed.bow[t], posed.frog[t]), Usd.TimeCode(t))
+    _animate(xform.AddTransformOp().GetAttr(), _matrices(posed.bow, posed.frog))
     for seg in bow_segments(bow):
         _capsule_along(stage, xform.GetPath().AppendChild(seg.name), np.asarray(seg.start),
                        np.asarray(seg.end), seg.radius)
+
+
+def _capsule_body(stage: Usd.Stage, root: Sdf.Path, posed: PosedMotion) -> None:
+    """The collision shapes on per-joint Xforms that follow each joint's world frame."""
+    caps, boxes = skeleton.collision_shapes(posed.rest)
+    group = UsdGeom.Xform.Define(stage, root.AppendChild("Capsules"))
+    frames: dict[int, UsdGeom.Xform] = {}
+
+    def frame(j: int) -> Sdf.Path:
+        if j not in frames:
+            xform = UsdGeom.Xform.Define(stage, group.GetPath().AppendChild(
+                skeleton.JOINT_NAMES[j]))
+            _animate(xform.AddTransformOp().GetAttr(),
+                     _matrices(posed.world_rotations[:, j], posed.joints[:, j]))
+            frames[j] = xform
+        return frames[j].GetPath()
+
+    for c in caps:
+        _capsule_along(stage, frame(c.body).AppendChild(c.name), np.asarray(c.start),
+                       np.asarray(c.end), c.radius)
+    for b in boxes:
+        cube = UsdGeom.Cube.Define(stage, frame(b.body).AppendChild(b.name))
+        cube.CreateSizeAttr(1.0)
+        cube.AddTranslateOp().Set(Gf.Vec3d(*b.center))
+        cube.AddScaleOp().Set(Gf.Vec3f(*(2.0 * np.asarray(b.half_size))))
 
 
 def _cello(stage: Usd.Stage, root: Sdf.Path, cello: CelloGeometry) -> None:
@@ -177,6 +214,8 @@ def build_stage(motion: Motion, path: Path, options: ExportOptions | None = None
         _bow(stage, root.GetPath(), posed, bow)
     if options.cello:
         _cello(stage, root.GetPath(), cello)
+    if options.capsules:
+        _capsule_body(stage, root.GetPath(), posed)
     if options.audio is not None:
         _audio(stage, root.GetPath(), Path(options.audio), path)
     return stage

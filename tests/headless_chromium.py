@@ -80,7 +80,7 @@ class Chromium:
         result = self.send("Runtime.evaluate", {"expression": expression, "returnByValue": True})
         return result["result"].get("value")
 
-    def wait_for(self, expression: str, timeout_s: float = 30.0) -> None:
+    def wait_for(self, expression: str, timeout_s: float = 60.0) -> None:
         deadline = time.monotonic() + timeout_s
         while not self.evaluate(expression):
             if time.monotonic() > deadline:

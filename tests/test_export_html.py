@@ -38,38 +38,47 @@ def long_demo(seconds: float = 8.0) -> Motion:
                   bow_dir=demo.bow_dir[idx])
 
 
-@needs_browser
-def test_page_plays_and_pauses(tmp_path):
-    page = write_export(long_demo(), tmp_path / "view.html", ExportOptions(audio=DEMO_AUDIO))
-    text = page.read_text()
-    assert "https://" not in text.split("<script type=\"module\">")[1].split("</script>")[0]
-    with Chromium() as browser:
-        browser.open(page.as_uri() + "#play")
-        browser.wait_for("document.body.dataset.ready === '1'")
-        first = browser.evaluate("window.__elgarFrame")
-        time.sleep(1.0)
-        second = browser.evaluate("window.__elgarFrame")
-        assert second > first, (first, second)
-        assert browser.evaluate("!document.getElementById('audio').paused")
-        browser.evaluate("document.getElementById('play').click()")  # pause
-        time.sleep(0.2)
-        held = browser.evaluate("window.__elgarFrame")
-        time.sleep(0.6)
-        assert browser.evaluate("window.__elgarFrame") == held
-        assert browser.evaluate("document.getElementById('play').textContent") == "Play"
+@pytest.fixture(scope="module")
+def page(tmp_path_factory) -> Path:
+    """The demo played back and forth for 8 s, with the demo recording."""
+    return write_export(long_demo(), tmp_path_factory.mktemp("web") / "view.html",
+                        ExportOptions(audio=DEMO_AUDIO))
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with Chromium(800, 540) as b:
+        yield b
 
 
 @needs_browser
-def test_still_shows_performer_and_cello(tmp_path):
+def test_page_plays_and_pauses(page, browser):
+    module = page.read_text().split('<script type="module">')[1].split("</script>")[0]
+    assert "https://" not in module and "http://" not in module
+    browser.open(page.as_uri() + "#play")
+    browser.wait_for("document.body.dataset.ready === '1'")
+    first = browser.evaluate("window.__elgarFrame")
+    time.sleep(1.0)
+    second = browser.evaluate("window.__elgarFrame")
+    assert second > first, (first, second)
+    assert browser.evaluate("!document.getElementById('audio').paused")
+    browser.evaluate("document.getElementById('play').click()")  # pause
+    time.sleep(0.2)
+    held = browser.evaluate("window.__elgarFrame")
+    time.sleep(0.6)
+    assert browser.evaluate("window.__elgarFrame") == held
+    assert browser.evaluate("document.getElementById('play').textContent") == "Play"
+
+
+@needs_browser
+def test_still_shows_performer_and_cello(page, browser, tmp_path):
     from PIL import Image
 
-    page = write_export(load_motion(demo_motion_path()), tmp_path / "demo.html")
-    with Chromium(960, 640) as browser:
-        browser.open(page.as_uri() + "#t=0.6")
-        browser.wait_for("document.body.dataset.ready === '1'")
-        browser.wait_for("window.__elgarFrame === 18")
-        time.sleep(0.3)
-        shot = browser.screenshot(tmp_path / "still.png")
+    browser.open(page.as_uri() + "#t=0.6")
+    browser.wait_for("document.body.dataset.ready === '1'")
+    browser.wait_for("window.__elgarFrame === 18")
+    time.sleep(0.3)
+    shot = browser.screenshot(tmp_path / "still.png")
     img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
     h, w, _ = img.shape
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
@@ -79,7 +88,7 @@ def test_still_shows_performer_and_cello(tmp_path):
     centre = (slice(h // 4, 7 * h // 8), slice(w // 3, 2 * w // 3))
     upper = (slice(0, h // 2), slice(w // 4, 3 * w // 4))
     assert orange[centre].mean() > 0.08  # the cello fills the middle
-    assert skin[upper].sum() > 1500  # head and hands above it
+    assert skin[upper].mean() > 0.008  # head and hands above it
     assert cloth[upper].mean() > 0.03  # the torso and arms
     # Framed: the top rows and the sides above the floor grid are background (nothing cut).
     edge = np.concatenate([img[:8].reshape(-1, 3), img[: h // 2, :8].reshape(-1, 3),

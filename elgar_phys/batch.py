@@ -321,8 +321,9 @@ def summary(results: list[FileResult], out_dir: Path, config: BatchConfig,
 
 
 def write_summary(results: list[FileResult], out_dir: Path, config: BatchConfig,
-                  seconds: float) -> Path:
-    path = Path(out_dir) / SUMMARY_NAME
+                  seconds: float, name: str = SUMMARY_NAME) -> Path:
+    """The batch's JSON summary in `out_dir` (`name`: one per worker where several share it)."""
+    path = Path(out_dir) / name
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic.write_json(path, summary(results, out_dir, config, seconds), indent=1)
     return path

@@ -126,6 +126,10 @@ def test_demo_round_trip_glb(tmp_path):
     reader = assert_round_trip(motion, out, [0, n // 3, n // 2, n - 1])
     assert set(skeleton.JOINT_NAMES) <= set(reader.names)
     assert {"bow", "cello", "cellist_capsules"} <= set(reader.names)
+    for mesh in reader.doc.meshes:  # glTF requires unit normals
+        for prim in mesh.primitives:
+            normals = reader.read(prim.attributes.NORMAL)
+            assert np.abs(np.linalg.norm(normals, axis=1) - 1).max() < 1e-5, mesh.name
     skin = reader.doc.skins[0]
     assert [reader.names[j] for j in skin.joints] == list(skeleton.JOINT_NAMES)
     # Node hierarchy is the SMPL-X tree.

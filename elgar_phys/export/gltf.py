@@ -102,9 +102,13 @@ class _Builder:
     def primitive(self, mesh: trimesh.Trimesh, material: str,
                   joints: np.ndarray | None = None) -> pygltflib.Primitive:
         """A triangle primitive; `joints` (V,) binds each vertex rigidly to one skin joint."""
+        # glTF requires unit normals; a vertex of only degenerate faces gets an arbitrary one.
+        normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
+        length = np.linalg.norm(normals, axis=1, keepdims=True)
+        normals = np.where(length > 1e-9, normals / np.maximum(length, 1e-12), [0.0, 1.0, 0.0])
         attrs = pygltflib.Attributes(
             POSITION=self.accessor(mesh.vertices.astype(np.float32), "VEC3", _ARRAY, bounds=True),
-            NORMAL=self.accessor(mesh.vertex_normals.astype(np.float32), "VEC3", _ARRAY))
+            NORMAL=self.accessor(normals.astype(np.float32), "VEC3", _ARRAY))
         if joints is not None:
             j4 = np.zeros((len(joints), 4), np.uint8)
             j4[:, 0] = joints

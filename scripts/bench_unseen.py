@@ -3,14 +3,15 @@
 
     .venv/bin/python scripts/bench_unseen.py [--model NAME=CHECKPOINT ...] [--seeds 0 1 2]
         [--refine] [--etudes NAME ...] [--voices sf:fluidr3 ...] [--no-conditions]
-        [--json rows.json]
+        [--json rows.json] [--selection]
 
 Every étude (elgar_phys.synth.etudes) is rendered by each evaluation-only soundfont through a
 drawn recording chain, generated from that recording as a user's would be, and scored frame by
 frame against the written notes. Printed: per model (and --refine) the means over pieces and
 seeds, a row per voice family, then a per-piece table (played and implied pitch, FCD, BSD,
 written-string agreement, the deepest penetration, the features' f0 on steady frames and the
-check's CREPE-full f0).
+check's CREPE-full f0). With --selection the training soundfonts play the same études: the
+set on which models are compared and chosen, so that the evaluation fonts never take part.
 """
 
 from __future__ import annotations
@@ -24,7 +25,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from elgar_phys.evaluation.unseen import EVALUATION_VOICES, UnseenConfig, run_benchmark, summarise
+from elgar_phys.evaluation.unseen import (
+    EVALUATION_VOICES,
+    SELECTION_VOICES,
+    UnseenConfig,
+    run_benchmark,
+    summarise,
+)
 
 FIGURES = (("played %", "played_pitch_accuracy", 100), ("implied %", "implied_pitch_accuracy", 100),
            ("FCD mm", "fcd_mm", 1), ("BSD mm", "bsd_mm", 1),
@@ -49,13 +56,18 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--refine", action="store_true", help="generate --refine")
     parser.add_argument("--etudes", nargs="+", default=None)
-    parser.add_argument("--voices", nargs="+", default=list(EVALUATION_VOICES))
+    parser.add_argument("--voices", nargs="+", default=None,
+                        help="default: the evaluation-only fonts (with --selection: the "
+                             "training fonts)")
+    parser.add_argument("--selection", action="store_true",
+                        help="the training fonts play the études: the set for choosing a model")
     parser.add_argument("--no-conditions", action="store_true", help="dry, clean recordings")
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, help="write every row here")
     args = parser.parse_args()
+    args.voices = args.voices or list(SELECTION_VOICES if args.selection else EVALUATION_VOICES)
     torch.set_num_threads(args.threads)
 
     from elgar_phys.checkpoint import load_checkpoint
@@ -76,7 +88,8 @@ def main() -> int:
         for seed in args.seeds:
             config = UnseenConfig(etudes=tuple(args.etudes or ()), voices=tuple(args.voices),
                                   conditions=not args.no_conditions, seed=seed,
-                                  steps=args.steps, refine=args.refine, device=args.device)
+                                  steps=args.steps, refine=args.refine, device=args.device,
+                                  role="selection" if args.selection else "evaluation")
             rows += [dict(r, seed=seed, model=label or path) for r in run_benchmark(
                 model, config, progress=lambda r: print(
                     f"  {r['etude']:<18} {r['voice']:<22} played "

@@ -22,6 +22,9 @@ from elgar_phys.synth.voice_policy import soundfont_role
 
 # Evaluation-only soundfonts of two families (FluidR3 and MuseScore General).
 EVALUATION_VOICES = ("sf:fluidr3", "sf:musescore_general")
+# The training soundfonts play the same études to choose between models: pieces no model trained
+# on, in timbres they did, so that the evaluation fonts never take part in a choice.
+SELECTION_VOICES = ("sf:timgm6mb", "sf:csound_gm", "sf:opl3")
 STEADY_TOLERANCE_CENTS = 50.0
 
 
@@ -38,11 +41,16 @@ class UnseenConfig:
     guidance: float | None = None  # None: the shipped default
     refine: bool = False
     device: str = "cpu"
+    role: str = "evaluation"  # or "selection": the training fonts, for choosing a model
 
     def __post_init__(self) -> None:
+        if self.role not in ("evaluation", "selection"):
+            raise ValueError(f"role must be 'evaluation' or 'selection', not {self.role!r}")
         for voice in self.voices:
-            if not voice.startswith("sf:") or soundfont_role(voice) != "evaluation":
-                raise ValueError(f"{voice}: the benchmark plays evaluation-only soundfonts")
+            if not voice.startswith("sf:") or soundfont_role(voice) != self.role.replace(
+                    "selection", "training"):
+                kind = "evaluation-only" if self.role == "evaluation" else "training"
+                raise ValueError(f"{voice}: the {self.role} set plays {kind} soundfonts only")
 
 
 @dataclass

@@ -28,7 +28,8 @@ def register(subparsers) -> None:
                    "implied pitch 95 %%, the check's penetration limits)")
     p.add_argument("--no-mujoco", action="store_true",
                    help="skip the MuJoCo replay in the reports before and after")
-    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.add_argument("--progress", action="store_true",
+                   help="(the bar of rounds is drawn whenever stderr is a terminal; -q hides it)")
     p.set_defaults(func=run)
 
 
@@ -92,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     # real sample 43 s, implied pitch 97.0 %, against 68 s and 94.5 % with an exact query at
     # every step (scripts/refine_reference.py --sdf-mode linear|tape).
     config = RefineConfig(steps=args.steps, min_steps=0, thresholds=thresholds,
-                          objective=ObjectiveConfig(sdf_mode="linear"), progress=args.progress)
+                          objective=ObjectiveConfig(sdf_mode="linear"), progress=True)
     refined, info = refine_motion(motion, targets, config)
     save_motion(refined, out)
     after = check_motion(refined, targets, config=report_config, thresholds=thresholds,

@@ -337,6 +337,7 @@ def _check_motion(motion: Motion, targets: PlayingTargets | None = None,
                   name: str = "motion") -> CheckReport:
     from elgar_phys.scene.primitives import primitive_layout
     from elgar_phys.scene.queries import PAIR_CLASSES
+    from elgar_phys.scene.replay import WARP_ONLY
 
     config = config or CheckConfig()
     thresholds = thresholds or Thresholds()
@@ -369,7 +370,9 @@ def _check_motion(motion: Motion, targets: PlayingTargets | None = None,
         stats = _class_stats(depth, tol)
         stats["worst_part"] = worst
         stats["worst_frame"] = int(np.argmax(depth))
-        if mj is not None and cls in mj.depth and cls != "body-chair":
+        if mj is not None and cls in WARP_ONLY:
+            stats["mujoco"] = "warp only: " + WARP_ONLY[cls]
+        elif mj is not None and cls in mj.depth and cls != "body-chair":
             stats["mujoco_max_mm"] = float(mj.depth[cls].max() * 1e3)
         classes[cls] = stats
         series[f"depth_mm/{cls}"] = np.maximum(depth, 0.0) * 1e3
@@ -403,7 +406,7 @@ def _physics(motion: Motion, body: BodyModel, layout: PrimitiveLayout,
             _, fk = motion_positions(sub, body)
             mj_future: Future | None = None
             if config.with_mujoco and threads > 1:  # replay beside the mesh queries
-                mj_future = pool.submit(_mujoco_replay, sub, body, geom, fk)
+                mj_future = pool.submit(_mujoco_replay, sub, body, geom, fk, played[start:stop])
             bow = None if sub.bow_dir is None else torch.as_tensor(sub.bow_dir)
             posed = pose_primitives(fk, layout, bow, geom.bow_stick_side)
             depth_parts.append(penetration_by_class(posed, layout, played[start:stop], geom,
@@ -415,7 +418,7 @@ def _physics(motion: Motion, body: BodyModel, layout: PrimitiveLayout,
             if mj_future is not None:
                 replays.append(mj_future.result())
             elif config.with_mujoco:
-                replays.append(_mujoco_replay(sub, body, geom, fk))
+                replays.append(_mujoco_replay(sub, body, geom, fk, played[start:stop]))
             del fk, posed
     depths = {cls: ClassDepth.concatenate([d[cls] for d in depth_parts])
               for cls in depth_parts[0]}
@@ -423,14 +426,16 @@ def _physics(motion: Motion, body: BodyModel, layout: PrimitiveLayout,
     return depths, mj, np.concatenate(soles)
 
 
-def _mujoco_replay(motion: Motion, body: BodyModel, geom: CelloGeometry, fk):
+def _mujoco_replay(motion: Motion, body: BodyModel, geom: CelloGeometry, fk,
+                   played: np.ndarray | None = None):
     """Contacts and chair distance of every frame in the MuJoCo scene."""
     from elgar_phys.scene.pose import motion_qpos, scene_model
     from elgar_phys.scene.replay import replay
 
     with torch.no_grad():
         model = scene_model(motion.betas)
-        return replay(model, motion_qpos(motion, model, body=body, cello=geom, fk=fk))
+        return replay(model, motion_qpos(motion, model, body=body, cello=geom, fk=fk),
+                      played_string=played)
 
 
 # The figures that need the recording's pitch: without it they are not measured.

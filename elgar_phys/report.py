@@ -52,10 +52,11 @@ def format_report(report: CheckReport) -> str:
         s = report.classes.get(cls)
         if s is None:
             continue
-        mj = _fmt(s.get("mujoco_max_mm"), "{:.1f}")
+        mj = "warp" if "mujoco" in s else _fmt(s.get("mujoco_max_mm"), "{:.1f}")
         worst = f"{s['worst_part']} @ {s['worst_frame']}" if s["max_mm"] > 0 else ""
         lines.append(f"  {cls:<26} {s['max_mm']:7.1f}mm {s['mean_mm']:7.1f}mm "
                      f"{s['frame_ratio']:7.1%}  {mj:>8}  {worst}")
+    lines += _warp_only_lines(report)
     for event, runs in report.events.items():
         if runs:
             frames = sum(b - a for a, b in runs)
@@ -65,6 +66,19 @@ def format_report(report: CheckReport) -> str:
     lines.append("  verdict: " + ("PASS" if report.passed else "FAIL"))
     lines += [f"    - {f}" for f in report.failures]
     return "\n".join(lines)
+
+
+def _warp_only_lines(report: CheckReport) -> list[str]:
+    """One line naming the classes the MuJoCo column leaves to warp alone, with each reason."""
+    reasons: dict[str, list[str]] = {}
+    for cls in PAIR_CLASSES:
+        note = report.classes.get(cls, {}).get("mujoco")
+        if note:
+            reasons.setdefault(note.removeprefix("warp only: "), []).append(cls)
+    if not reasons:
+        return []
+    parts = "; ".join(f"{', '.join(c)} ({why})" for why, c in reasons.items())
+    return [f"  MuJoCo column left to warp alone: {parts}"]
 
 
 def _atomic_write(path: Path, write) -> None:

@@ -24,6 +24,19 @@
       <geom name="cello/body_part13" type="mesh" mesh="cello_body_part13" material="collision" class="cello_collision" />
       <geom name="cello/body_part14" type="mesh" mesh="cello_body_part14" material="collision" class="cello_collision" />
       <geom name="cello/body_part15" type="mesh" mesh="cello_body_part15" material="collision" class="cello_collision" />
+      <geom name="cello/body_part16" type="mesh" mesh="cello_body_part16" material="collision" class="cello_collision" />
+      <geom name="cello/body_part17" type="mesh" mesh="cello_body_part17" material="collision" class="cello_collision" />
+      <geom name="cello/body_part18" type="mesh" mesh="cello_body_part18" material="collision" class="cello_collision" />
+      <geom name="cello/body_part19" type="mesh" mesh="cello_body_part19" material="collision" class="cello_collision" />
+      <geom name="cello/body_part20" type="mesh" mesh="cello_body_part20" material="collision" class="cello_collision" />
+      <geom name="cello/body_part21" type="mesh" mesh="cello_body_part21" material="collision" class="cello_collision" />
+      <geom name="cello/body_part22" type="mesh" mesh="cello_body_part22" material="collision" class="cello_collision" />
+      <geom name="cello/body_part23" type="mesh" mesh="cello_body_part23" material="collision" class="cello_collision" />
+      <geom name="cello/body_part24" type="mesh" mesh="cello_body_part24" material="collision" class="cello_collision" />
+      <geom name="cello/body_part25" type="mesh" mesh="cello_body_part25" material="collision" class="cello_collision" />
+      <geom name="cello/body_part26" type="mesh" mesh="cello_body_part26" material="collision" class="cello_collision" />
+      <geom name="cello/body_part27" type="mesh" mesh="cello_body_part27" material="collision" class="cello_collision" />
+      <geom name="cello/body_part28" type="mesh" mesh="cello_body_part28" material="collision" class="cello_collision" />
       <geom name="cello/string_C" type="capsule" fromto="0.0445056 0.4774554 1.2722258 -0.0018903 0.1019601 0.6892211" size="0.000875" material="steel" class="cello" />
       <site name="cello/nut_C" pos="0.0445056 0.4774554 1.2722258" size="0.002" group="4" />
       <site name="cello/bridge_C" pos="-0.0018903 0.1019601 0.6892211" size="0.002" group="4" />
@@ -62,5 +75,18 @@
     <mesh name="cello_body_part13" file="assets/cello_body_part13.obj" />
     <mesh name="cello_body_part14" file="assets/cello_body_part14.obj" />
     <mesh name="cello_body_part15" file="assets/cello_body_part15.obj" />
+    <mesh name="cello_body_part16" file="assets/cello_body_part16.obj" />
+    <mesh name="cello_body_part17" file="assets/cello_body_part17.obj" />
+    <mesh name="cello_body_part18" file="assets/cello_body_part18.obj" />
+    <mesh name="cello_body_part19" file="assets/cello_body_part19.obj" />
+    <mesh name="cello_body_part20" file="assets/cello_body_part20.obj" />
+    <mesh name="cello_body_part21" file="assets/cello_body_part21.obj" />
+    <mesh name="cello_body_part22" file="assets/cello_body_part22.obj" />
+    <mesh name="cello_body_part23" file="assets/cello_body_part23.obj" />
+    <mesh name="cello_body_part24" file="assets/cello_body_part24.obj" />
+    <mesh name="cello_body_part25" file="assets/cello_body_part25.obj" />
+    <mesh name="cello_body_part26" file="assets/cello_body_part26.obj" />
+    <mesh name="cello_body_part27" file="assets/cello_body_part27.obj" />
+    <mesh name="cello_body_part28" file="assets/cello_body_part28.obj" />
   </asset>
 </mujoco>

@@ -35,8 +35,10 @@ def clean() -> Motion:
 
 
 def _trimesh_capsule_depth(mesh, a, b, r) -> float:
-    """Independent depth of one capsule: r − min SDF over its axis samples (trimesh)."""
-    pts = a + np.linspace(0, 1, CAPSULE_SAMPLES)[:, None] * (b - a)
+    """Independent depth of one capsule: r − min SDF over its axis sampled every 2 mm at
+    most (trimesh), the true depth within a fraction of a millimetre."""
+    n = max(CAPSULE_SAMPLES, int(np.ceil(np.linalg.norm(b - a) / 0.002)) + 1)
+    pts = a + np.linspace(0, 1, n)[:, None] * (b - a)
     return float(r + trimesh.proximity.signed_distance(mesh, pts).max())
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from elgar_phys import skeleton
 from elgar_phys.bow import BowGeometry, bow_segments
 from elgar_phys.cello import STRING_NAMES, CelloGeometry
+from elgar_phys.scene.convex import PieceConfig
 
 if TYPE_CHECKING:  # meshes need trimesh; the configs here must import without it
     import trimesh
@@ -81,7 +82,7 @@ class SceneConfig:
     chair: ChairConfig = field(default_factory=ChairConfig)
     cameras: tuple[CameraConfig, ...] = DEFAULT_CAMERAS
     head_camera: HeadCameraConfig = field(default_factory=HeadCameraConfig)
-    convex_slices: int = 16
+    body_pieces: PieceConfig = field(default_factory=PieceConfig)
     smplx_model_dir: str | None = None  # exact joints from the user's SMPL-X files
 
 
@@ -212,25 +213,30 @@ def build_cello(worldbody: ET.Element, asset: ET.Element, geom: CelloGeometry,
 
 
 def build_bow(worldbody: ET.Element, bow: BowGeometry) -> None:
-    """The bow in its own frame: x frog→tip along the hair, z toward the stick."""
+    """The bow in its own frame: x frog→tip along the hair, z toward the stick.
+
+    It collides as the check's segments (hair and stick capsules); the hair ribbon's width, the
+    frog and the head are shown only, so that both engines measure the same bow.
+    """
     el = _sub(worldbody, "body", name=BOW_PREFIX + "bow")
     _sub(el, "freejoint", name=BOW_PREFIX + "bow")
     L = bow.length
-    _sub(el, "geom", name=BOW_PREFIX + "hair", type="box", pos=_f(L / 2, 0, 0),
+    materials = {"hair": "hair", "stick": "stick"}
+    for seg in bow_segments(bow):
+        _sub(el, "geom", name=BOW_PREFIX + seg.name, type="capsule",
+             fromto=_f(*seg.start, *seg.end), size=_fmt(seg.radius),
+             material=materials.get(seg.name, "stick"), **{"class": "bow"})
+    _sub(el, "geom", name=BOW_PREFIX + "hair_ribbon", type="box", pos=_f(L / 2, 0, 0),
          size=_f(L / 2, bow.hair_width / 2, bow.hair_thickness / 2), material="hair",
-         **{"class": "bow"})
-    stick = next(seg for seg in bow_segments(bow) if seg.name == "stick")
-    _sub(el, "geom", name=BOW_PREFIX + "stick", type="capsule",
-         fromto=_f(*stick.start, *stick.end), size=_fmt(stick.radius), material="stick",
-         **{"class": "bow"})
+         **{"class": "visual"})
     hx, hy, hz = bow.frog_size
     _sub(el, "geom", name=BOW_PREFIX + "frog", type="box",
          pos=_f(0.0, 0, bow.stick_offset_frog / 2), size=_f(hx, hy, hz), material="ebony",
-         **{"class": "bow"})
+         **{"class": "visual"})
     _sub(el, "geom", name=BOW_PREFIX + "head", type="box",
          pos=_f(L + 0.006, 0, bow.stick_offset_tip / 2),
          size=_f(0.008, 0.005, bow.stick_offset_tip / 2 + 0.003), material="stick",
-         **{"class": "bow"})
+         **{"class": "visual"})
     _sub(el, "site", name=BOW_PREFIX + "frog", pos="0 0 0", size="0.004", group=4)
     _sub(el, "site", name=BOW_PREFIX + "tip", pos=_f(L, 0, 0), size="0.004", group=4)
 
@@ -282,13 +288,14 @@ def build_scene(config: SceneConfig | None = None, geom: CelloGeometry | None = 
                 ) -> dict[str, str]:
     """All files of the scene: {relative path: text}. `scene.xml` includes the others."""
     from elgar_phys.cello import default_cello
-    from elgar_phys.cello_mesh import body_convex_parts, cello_meshes
+    from elgar_phys.cello_mesh import cello_meshes
+    from elgar_phys.scene.convex import body_pieces
 
     config = config or SceneConfig()
     geom = geom or default_cello()
     joints = skeleton.rest_joints(np.asarray(config.betas), config.smplx_model_dir)
     meshes = cello_meshes(geom)
-    parts = body_convex_parts(geom, n_slices=config.convex_slices)
+    parts = body_pieces(geom, config.body_pieces)
 
     common = _document()
     _sub(common, "compiler", angle="radian", meshdir=".", autolimits="true", boundmass="1e-4",

@@ -31,6 +31,13 @@ PAIR_CLASSES: dict[str, str] = {
 BODY_PARTS = ("body", "bridge", "tailpiece", "endpin")
 NECK_PARTS = ("fingerboard", "neck", "scroll")
 CAPSULE_SAMPLES = 9
+# The sampled minimum of `sdf − r` along a capsule's axis misses the true one by about
+# h² / (8 r) (h: sample spacing) where the axis passes a rounded or edged surface: the bow's
+# 1-mm hair sampled 9 times over 0.75 m can cross the cello's edge between two samples
+# unseen. Capsules are therefore queried in pieces short enough for this error.
+SAMPLE_ERROR_M = 2.5e-4
+# Points on a palm box's faces are queried at most this far apart, for the same reason.
+BOX_SPACING_M = 0.003
 SDF_REACH_M = 0.10
 WINDING_ACCURACY = 1.0
 
@@ -74,24 +81,77 @@ class ClassDepth:
                    np.concatenate([b.part for b in blocks]), blocks[0].parts)
 
 
+def capsule_pieces(length: np.ndarray, radius: np.ndarray, samples: int = CAPSULE_SAMPLES,
+                   error: float = SAMPLE_ERROR_M) -> np.ndarray:
+    """(K,) number of equal pieces each capsule is queried in: sample spacing at most
+    sqrt(8 r · error), so the sampled depth is within about `error` of the true one."""
+    spacing = np.sqrt(8.0 * np.asarray(radius, dtype=np.float64) * error)
+    per_piece = max(samples - 1, 1) * spacing
+    return np.maximum(1, np.ceil(np.asarray(length, dtype=np.float64) / per_piece)).astype(int)
+
+
+def _split(a: np.ndarray, b: np.ndarray, r: np.ndarray, pieces: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(T, K) capsules cut into `pieces` (K,) each: (a', b', r', owner) with K' = pieces.sum()."""
+    owner = np.repeat(np.arange(len(pieces)), pieces)
+    first = np.repeat(np.cumsum(pieces) - pieces, pieces)
+    i = np.arange(len(owner)) - first
+    t0 = (i / pieces[owner])[None, :, None]
+    t1 = ((i + 1) / pieces[owner])[None, :, None]
+    d = b[:, owner] - a[:, owner]
+    return a[:, owner] + t0 * d, a[:, owner] + t1 * d, np.asarray(r)[owner], owner
+
+
 def _capsule_vs_sdf(sdf, a: np.ndarray, b: np.ndarray, r: np.ndarray,
                     threads: int = 1) -> np.ndarray:
     """(T, K) penetration depth of K capsules in every frame, one launch per thread; each
     capsule's search starts from its result in the frame before."""
     t, k = a.shape[:2]
-    clearance = sdf.capsule_clearance(a.reshape(-1, 3), b.reshape(-1, 3),
-                                      np.broadcast_to(r, (t, k)).reshape(-1),
-                                      samples=CAPSULE_SAMPLES, threads=threads, per_frame=k)
-    return -clearance.reshape(t, k)
+    r = np.broadcast_to(np.asarray(r, dtype=np.float64), (k,))
+    pieces = capsule_pieces(np.linalg.norm(b - a, axis=-1).max(axis=0, initial=0.0), r)
+    pa, pb, pr, owner = _split(a, b, r, pieces)
+    kk = len(owner)
+    clearance = sdf.capsule_clearance(pa.reshape(-1, 3), pb.reshape(-1, 3),
+                                      np.broadcast_to(pr, (t, kk)).reshape(-1),
+                                      samples=CAPSULE_SAMPLES, threads=threads, per_frame=kk)
+    starts = np.cumsum(pieces) - pieces
+    return np.maximum.reduceat(-clearance.reshape(t, kk), starts, axis=1)
 
 
-def _boxes_vs_sdf(sdf, p: np.ndarray, threads: int = 1) -> np.ndarray:
-    """(T, B) deepest surface sample of B boxes (p: (T, B, P, 3) points on each box).
+def box_face_weights(local: np.ndarray, spacing: float = BOX_SPACING_M) -> np.ndarray:
+    """(Q, P) weights that carry P points of one box (its corners among them, in the box's own
+    axes) to Q points on its faces at most `spacing` apart: any rigid placement of the P
+    points, times these weights, places the Q points the same way (trilinear in the corners)."""
+    lo, hi = local.min(0), local.max(0)
+    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
+    corner_idx = [int(np.argmin(np.abs(local - (lo + c * (hi - lo))).sum(1))) for c in corners]
+    counts = np.maximum(2, np.ceil((hi - lo) / spacing).astype(int) + 1)
+    grid = []
+    for axis in range(3):
+        u, v = (a for a in range(3) if a != axis)
+        gu, gv = np.meshgrid(np.linspace(0, 1, counts[u]), np.linspace(0, 1, counts[v]))
+        for side in (0.0, 1.0):
+            q = np.zeros((gu.size, 3))
+            q[:, axis], q[:, u], q[:, v] = side, gu.ravel(), gv.ravel()
+            grid.append(q)
+    q = np.unique(np.round(np.concatenate(grid), 12), axis=0)
+    w_corner = np.prod(np.where(corners[None] > 0, q[:, None], 1.0 - q[:, None]), axis=-1)
+    weights = np.zeros((len(q), len(local)))
+    weights[:, corner_idx] = w_corner
+    return weights
+
+
+def _boxes_vs_sdf(sdf, p: np.ndarray, weights: list[np.ndarray], threads: int = 1
+                  ) -> np.ndarray:
+    """(T, B) deepest surface point of B boxes (p: (T, B, P, 3) points of each box, carried
+    onto a dense grid of its faces by its `weights` (Q, P), so that an edge of the cello
+    pressing into a face between the given points is seen).
 
     A box whose bounding sphere holds no surface (by one query at its centre) is skipped.
     """
-    t, nb = p.shape[:2]
-    return -sdf.point_set_clearance(p.reshape(t * nb, -1, 3), threads=threads).reshape(t, nb)
+    return np.stack([-sdf.point_set_clearance(np.einsum("qp,tpk->tqk", w, p[:, i]),
+                                              threads=threads)
+                     for i, w in enumerate(weights)], axis=1)
 
 
 def _deepest(depths: list[np.ndarray], names: list[tuple[str, ...]]) -> ClassDepth:
@@ -131,9 +191,10 @@ def penetration_by_class(posed: PosedPrimitives, layout: PrimitiveLayout,
 
     hand = layout.capsules(groups=("hand",))
     palm_names = ("left_palm", "right_palm")
+    weights = [box_face_weights(local) for local in layout.palm_points_local]
     for cls, key in (("hand-cello_body", "body"), ("hand-fingerboard", "neck")):
         caps = _capsule_vs_sdf(sdfs[key], a[:, hand], b[:, hand], r[hand], threads)
-        palm = _boxes_vs_sdf(sdfs[key], palms, threads)
+        palm = _boxes_vs_sdf(sdfs[key], palms, weights, threads)
         out[cls] = _deepest([caps, palm], [tuple(names[i] for i in hand), palm_names])
 
     rest = layout.capsules(groups=("torso", "arm", "leg", "foot", "head"))

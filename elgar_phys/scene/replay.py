@@ -1,53 +1,95 @@
 """Replay a motion in the MuJoCo scene: contacts per pair class, and the body–chair distance.
 
-MuJoCo collides meshes as convex hulls, so the cello body takes part through its convex
-decomposition; the warp layer (`queries`) measures the exact concave shell. Both are reported,
-MuJoCo's as an independent cross-check.
+MuJoCo collides meshes as convex hulls, so the cello body takes part through its convex pieces
+(`convex`); the warp layer (`queries`) measures the exact concave shell. Each pair class here
+takes the same primitives against the same parts as the warp class of its name, so the two
+engines measure one thing and MuJoCo's column is an independent cross-check of it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import mujoco
 import numpy as np
 
+from elgar_phys import skeleton
+from elgar_phys.cello import STRING_NAMES
 from elgar_phys.scene.mjcf import BODY_PREFIX, BOW_PREFIX, CELLO_PREFIX
 from elgar_phys.scene.pose import ScenePoser
+from elgar_phys.scene.queries import NECK_PARTS
 
 SEAT_GEOM = "room/seat"
 SEATED_CAPSULES = ("pelvis", "left_thigh", "right_thigh")
-_HAND_PREFIXES = tuple(f"{s}_{f}" for s in ("left", "right")
-                       for f in ("index", "middle", "ring", "pinky", "thumb", "palm"))
+_RIGHT_FINGERS = tuple(f"right_{f}" for f in ("index", "middle", "ring", "pinky", "thumb"))
+
+
+@lru_cache(maxsize=1)
+def _capsule_groups() -> dict[str, str]:
+    """Body geom (without prefix) → the check's owner: left/right fingers, palm, foot, limb."""
+    caps, boxes = skeleton.collision_shapes(skeleton.rest_joints())
+    out = {b.name: "palm" for b in boxes}
+    for c in caps:
+        if c.group == "hand":
+            out[c.name] = "right_fingers" if c.name.startswith(_RIGHT_FINGERS) else "left_fingers"
+        else:
+            out[c.name] = "foot" if c.group == "foot" else "limb"
+    return out
 
 
 def _geom_class(name: str) -> str:
-    """Coarse owner of a geom: hand, body, bow, cello_body, cello_neck, string, floor, seat."""
+    """Owner of a geom, in the terms of the check's pair classes (`queries`)."""
     if name.startswith(BODY_PREFIX):
-        return "hand" if name[len(BODY_PREFIX):].startswith(_HAND_PREFIXES) else "body"
+        return _capsule_groups().get(name[len(BODY_PREFIX):], "limb")
     if name.startswith(BOW_PREFIX):
         return "bow"
     if name.startswith(CELLO_PREFIX):
         part = name[len(CELLO_PREFIX):]
         if part.startswith("string_"):
-            return "string"
-        return "cello_neck" if part in ("fingerboard", "neck", "scroll") else "cello_body"
+            return "string_" + part[len("string_"):]
+        return "cello_neck" if part in NECK_PARTS else "cello_body"
     if name == "room/floor":
         return "floor"
     return "seat" if name == SEAT_GEOM else "room"
 
 
-_PAIR_TO_CLASS = {
-    frozenset(("hand", "cello_body")): "hand-cello_body",
-    frozenset(("hand", "cello_neck")): "hand-fingerboard",
-    frozenset(("bow", "cello_body")): "bow-cello",
-    frozenset(("bow", "cello_neck")): "bow-cello",
-    frozenset(("bow", "body")): "bow-body",
-    frozenset(("body", "cello_body")): "body-cello",
-    frozenset(("body", "cello_neck")): "body-cello",
-    frozenset(("body", "floor")): "feet-floor",
-    frozenset(("hand", "floor")): "feet-floor",
-    frozenset(("body", "seat")): "body-chair",
+def _pair_table() -> dict[frozenset, str]:
+    """Owner pairs → pair class, as `queries.penetration_by_class` defines each class."""
+    table = {}
+    hands = ("left_fingers", "right_fingers", "palm")
+    for h in hands:
+        table[frozenset((h, "cello_body"))] = "hand-cello_body"
+        table[frozenset((h, "cello_neck"))] = "hand-fingerboard"
+    for part in ("limb", "foot"):
+        table[frozenset((part, "cello_body"))] = "body-cello"
+        table[frozenset((part, "cello_neck"))] = "body-cello"
+        table[frozenset((part, "seat"))] = "body-chair"
+    for part in ("cello_body", "cello_neck"):
+        table[frozenset(("bow", part))] = "bow-cello"
+    for part in ("limb", "foot", "left_fingers"):  # the holding fingers and palms excepted
+        table[frozenset(("bow", part))] = "bow-body"
+    table[frozenset(("foot", "floor"))] = "feet-floor"
+    for s in STRING_NAMES:
+        table[frozenset(("left_fingers", "string_" + s))] = f"{FINGER_STRINGS}/{s}"
+    return table
+
+
+# Left fingers against each string: one class per string until the played one is known.
+FINGER_STRINGS = "fingers-other_strings"
+
+# Pair classes whose depth MuJoCo cannot measure as the warp kernels do, and why: the check
+# leaves them to warp alone. Against the cello MuJoCo's depth is how far a shape must move to
+# leave one convex piece; once a shape is deeper than the piece reaches past it (the C-bouts'
+# pieces are a few mm long), it reads shallower than the depth under the concave surface.
+_CONVEX_REASON = ("MuJoCo's depth against the cello is the way out of one convex piece, "
+                  "shallower than the depth under the concave surface")
+WARP_ONLY: dict[str, str] = {
+    "hand-cello_body": _CONVEX_REASON,
+    "hand-fingerboard": _CONVEX_REASON,
+    "bow-cello": _CONVEX_REASON,
+    "body-cello": _CONVEX_REASON,
+    "self": "MuJoCo does not collide the performer's parts with each other",
 }
 
 
@@ -65,17 +107,22 @@ class ReplayResult:
                    np.concatenate([b.contacts_per_frame for b in blocks]))
 
 
-def replay(model: mujoco.MjModel, qpos: np.ndarray, seat_distmax: float = 0.2) -> ReplayResult:
-    """Pose every frame (qpos only), run collision, and sort contacts into pair classes."""
+def replay(model: mujoco.MjModel, qpos: np.ndarray, seat_distmax: float = 0.2,
+           played_string: np.ndarray | None = None) -> ReplayResult:
+    """Pose every frame (qpos only), run collision, and sort contacts into pair classes.
+
+    With `played_string` (T,) (−1: none) the left fingers' contacts with every other string
+    form the class `fingers-other_strings`, as the check defines it."""
     poser = ScenePoser(model)
     names = [model.geom(i).name for i in range(model.ngeom)]
     owner = [_geom_class(n) for n in names]
-    classes = sorted(set(_PAIR_TO_CLASS.values()))
+    table = _pair_table()
+    classes = sorted(set(table.values()))
     # (ngeom, ngeom) → class index (−1: not a pair class), so contacts sort without Python loops.
     pair_class = np.full((model.ngeom, model.ngeom), -1, dtype=np.int64)
     for i, oi in enumerate(owner):
         for j, oj in enumerate(owner):
-            cls = _PAIR_TO_CLASS.get(frozenset((oi, oj)))
+            cls = table.get(frozenset((oi, oj)))
             if cls is not None:
                 pair_class[i, j] = classes.index(cls)
     seat = model.geom(SEAT_GEOM).id
@@ -95,5 +142,12 @@ def replay(model: mujoco.MjModel, qpos: np.ndarray, seat_distmax: float = 0.2) -
             np.maximum.at(depth[f], cls[keep], -data.contact.dist[:n][keep])
         seat_d[f] = min(mujoco.mj_geomDistance(model, data, seat, g, seat_distmax, None)
                         for g in seated)
-    depth = {c: depth[:, k] for k, c in enumerate(classes)}
-    return ReplayResult(depth, seat_d, count)
+    out = {c: depth[:, k] for k, c in enumerate(classes) if not c.startswith(FINGER_STRINGS)}
+    if played_string is not None:
+        per_string = np.stack([depth[:, classes.index(f"{FINGER_STRINGS}/{s}")]
+                               for s in STRING_NAMES], axis=1)
+        played = np.asarray(played_string)
+        has = played >= 0
+        per_string[np.flatnonzero(has), played[has]] = 0.0
+        out[FINGER_STRINGS] = per_string.max(axis=1)
+    return ReplayResult(out, seat_d, count)

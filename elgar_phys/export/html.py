@@ -22,11 +22,13 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 from elgar_phys import atomic
 from elgar_phys.export import ExportError, ExportOptions
 from elgar_phys.export.gltf import build_gltf, glb_bytes
-from elgar_phys.export.posing import pose_for_export
+from elgar_phys.export.posing import Z_UP_TO_Y_UP
+from elgar_phys.framing import FramingConfig, framing_points, view_axes
 from elgar_phys.motion import Motion
 
 THREE_VERSION = "0.160.1"
@@ -44,10 +46,7 @@ RELATIVE_IMPORTS = {
 }
 AUDIO_TYPES = {".wav": "audio/wav", ".mp3": "audio/mpeg", ".flac": "audio/flac",
                ".ogg": "audio/ogg", ".oga": "audio/ogg", ".m4a": "audio/mp4", ".aac": "audio/aac"}
-# The camera looks at the performer and cello from the front (the player faces -y), a little
-# from the right and above, in glTF axes (+Y up): project direction (0.1, -1, 0.25).
-VIEW_DIRECTION = (0.1, 0.25, 1.0)
-FOV_DEG = 40.0
+FOV_DEG = 40.0  # the page camera's vertical field of view
 
 
 def _web_dir():
@@ -90,14 +89,23 @@ def _audio_source(audio: Path | None) -> str | None:
     return f"data:{mime};base64," + base64.b64encode(audio.read_bytes()).decode("ascii")
 
 
-def framing(points: np.ndarray) -> dict[str, list[float] | float]:
-    """Camera target, radius and view direction that keep `points` (N, 3), glTF axes, in view."""
-    lo, hi = points.min(0), points.max(0)
-    centre = (lo + hi) / 2
-    radius = float(np.linalg.norm(points - centre, axis=1).max())
-    d = np.asarray(VIEW_DIRECTION, float)
-    return {"target": [float(v) for v in centre], "radius": radius,
-            "direction": [float(v) for v in d / np.linalg.norm(d)], "fov": FOV_DEG}
+def framing(motion: Motion, config: FramingConfig | None = None) -> dict:
+    """What the page needs to fit the project's framing (`elgar_phys.framing`) to the window's
+    aspect, in glTF axes: the extreme points of what must stay in view, the view's axes and
+    margins. The distance `framing.fit_view` solves is convex in each point, so the points'
+    convex hull vertices give the same answer as all of them."""
+    config = config or FramingConfig()
+    points = framing_points(motion, max_frames=config.max_frames)
+    try:
+        points = points[ConvexHull(points).vertices]
+    except QhullError:  # flat or degenerate: keep them all
+        pass
+    forward, right, up = view_axes(config.azimuth_deg, config.elevation_deg)
+    C = Z_UP_TO_Y_UP
+    return {"points": np.round(points @ C.T, 4).tolist(),
+            "forward": (C @ forward).tolist(), "right": (C @ right).tolist(),
+            "up": (C @ up).tolist(), "margin": config.margin_m, "fill": config.fill,
+            "fov": FOV_DEG}
 
 
 def page(motion: Motion, options: ExportOptions | None = None) -> str:
@@ -105,18 +113,9 @@ def page(motion: Motion, options: ExportOptions | None = None) -> str:
     options = options or ExportOptions()
     audio = _audio_source(options.audio)
     imports = _import_map()
-    posed = pose_for_export(motion)
-    doc = build_gltf(motion, replace(options, capsules=True, audio=None), posed=posed)
-    points = [posed.joints.reshape(-1, 3)]
-    if options.cello:
-        cello = next(m for m in doc.meshes if m.name == "cello")
-        for prim in cello.primitives:
-            acc = doc.accessors[prim.attributes.POSITION]
-            points.append(np.array([acc.min, acc.max]))
-    if options.bow and posed.bow is not None:
-        points.append(posed.frog)
+    doc = build_gltf(motion, replace(options, capsules=True, audio=None))
     config = {"fps": float(motion.fps), "frames": motion.num_frames,
-              "duration": motion.num_frames / motion.fps, **framing(np.concatenate(points))}
+              "duration": motion.num_frames / motion.fps, "view": framing(motion)}
     html = PAGE
     for token, value in (
         ("@@TITLE@@", escape(options.name)),
@@ -175,9 +174,12 @@ const label = document.getElementById('time');
 seek.max = cfg.duration;
 window.__elgarFrame = -1;
 
+// The picture is the window above the control bar, so the bar hides nothing.
+const bar = document.getElementById('bar');
+const viewSize = () => [window.innerWidth, Math.max(1, window.innerHeight - bar.offsetHeight)];
 const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
 renderer.setPixelRatio(window.devicePixelRatio);
-renderer.setSize(window.innerWidth, window.innerHeight);
+renderer.setSize(...viewSize());
 document.body.prepend(renderer.domElement);
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x2b3038);
@@ -187,15 +189,27 @@ key.position.set(-1.2, 2.8, 1.6);
 scene.add(key);
 scene.add(new THREE.GridHelper(6, 24, 0x59606b, 0x3b414a));
 
-const camera = new THREE.PerspectiveCamera(cfg.fov, window.innerWidth / window.innerHeight,
-                                           0.02, 50);
-const target = new THREE.Vector3(...cfg.target);
+const view = cfg.view;
+const camera = new THREE.PerspectiveCamera(view.fov, viewSize()[0] / viewSize()[1], 0.02, 50);
+const [forward, right, up] = [view.forward, view.right, view.up]
+  .map((v) => new THREE.Vector3(...v));
+const box = new THREE.Box3().setFromPoints(view.points.map((p) => new THREE.Vector3(...p)));
+const target = box.getCenter(new THREE.Vector3());
 function frameView() {
-  // Fit the bounding sphere in the narrower of the two fields of view.
-  const v = THREE.MathUtils.degToRad(cfg.fov) / 2;
-  const h = Math.atan(Math.tan(v) * camera.aspect);
-  const dist = 1.08 * cfg.radius / Math.sin(Math.min(v, h));
-  camera.position.copy(target).addScaledVector(new THREE.Vector3(...cfg.direction), dist);
+  // elgar_phys.framing.fit_view for this window's aspect: the nearest distance along the
+  // view's direction at which every point, padded by the margin, lies inside `fill`.
+  const tanV = Math.tan(THREE.MathUtils.degToRad(view.fov) / 2) * view.fill;
+  const tanH = tanV * camera.aspect;
+  let dist = 0;
+  for (const p of view.points) {
+    const rel = new THREE.Vector3(...p).sub(target);
+    const need = Math.max((Math.abs(rel.dot(right)) + view.margin) / tanH,
+                          (Math.abs(rel.dot(up)) + view.margin) / tanV)
+                 - rel.dot(forward) + view.margin;
+    dist = Math.max(dist, need);
+  }
+  camera.position.copy(target).addScaledVector(forward, -dist);
+  camera.up.copy(up);
   camera.lookAt(target);
 }
 frameView();
@@ -203,9 +217,10 @@ const controls = new OrbitControls(camera, renderer.domElement);
 controls.target.copy(target);
 controls.update();
 window.addEventListener('resize', () => {
-  camera.aspect = window.innerWidth / window.innerHeight;
+  const [w, h] = viewSize();
+  camera.aspect = w / h;
   camera.updateProjectionMatrix();
-  renderer.setSize(window.innerWidth, window.innerHeight);
+  renderer.setSize(w, h);
 });
 
 let mixer = null, playing = false, start = 0, wall = 0;

@@ -119,3 +119,22 @@ def test_bad_audio_writes_nothing(tmp_path):
             write_export(load_motion(demo_motion_path()), tmp_path / "x.html",
                          ExportOptions(audio=audio))
     assert not (tmp_path / "x.html").exists()
+
+
+@needs_browser
+def test_page_camera_is_the_projects_framing(page, browser):
+    """The page's own fit (over the hull of the points) puts the camera where
+    `framing.fit_view` does for the page's aspect, over every point."""
+    from elgar_phys.export.posing import Z_UP_TO_Y_UP
+    from elgar_phys.framing import FramingConfig, fit_view, framing_points, view_axes
+
+    browser.open(page.as_uri())
+    browser.wait_for("document.body.dataset.ready === '1'")
+    seen = browser.evaluate("window.__elgarView")
+    config = FramingConfig()
+    view = fit_view(framing_points(long_demo(), max_frames=config.max_frames), html.FOV_DEG,
+                    seen["aspect"], config)
+    forward = view_axes(config.azimuth_deg, config.elevation_deg)[0]
+    expected = Z_UP_TO_Y_UP @ (view.lookat - view.distance * forward)
+    assert np.abs(np.array(seen["target"]) - Z_UP_TO_Y_UP @ view.lookat).max() < 1e-3
+    assert np.abs(np.array(seen["position"]) - expected).max() < 1e-3

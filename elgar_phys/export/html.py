@@ -8,7 +8,8 @@ audio, both base64. It opens from disk with no network. three.js is fetched at b
 The motion's clock is the audio's when it plays, else the page's; it loops. URL fragments:
 `#play` starts playing on load (motion only where the browser refuses to start sound
 unasked), `#t=SECONDS` shows that instant paused. The page publishes the shown frame as
-`window.__elgarFrame` and `<body data-frame>`, and `data-ready="1"` once the motion is loaded.
+`window.__elgarFrame` and `<body data-frame>`, `data-ready="1"` once the motion is loaded, and
+the initial camera as `window.__elgarView`.
 """
 
 from __future__ import annotations
@@ -211,6 +212,8 @@ function frameView() {
   camera.position.copy(target).addScaledVector(forward, -dist);
   camera.up.copy(up);
   camera.lookAt(target);
+  window.__elgarView = { position: camera.position.toArray(), target: target.toArray(),
+                         aspect: camera.aspect };
 }
 frameView();
 const controls = new OrbitControls(camera, renderer.domElement);

@@ -17,6 +17,7 @@ from elgar_phys.skeleton import JOINT_INDEX
 
 def test_blender_imports_the_armature(tmp_path):
     bpy = pytest.importorskip("bpy")
+    pytest.importorskip("pygltflib")
     motion = load_motion(demo_motion_path())
     path = write_export(motion, tmp_path / "demo.glb", ExportOptions(capsules=True))
     fk = BodyModel.from_betas(motion.betas, dtype=torch.float64)(

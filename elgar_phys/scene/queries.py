@@ -102,7 +102,7 @@ def _split(a: np.ndarray, b: np.ndarray, r: np.ndarray, pieces: np.ndarray
     return a[:, owner] + t0 * d, a[:, owner] + t1 * d, np.asarray(r)[owner], owner
 
 
-def _capsule_vs_sdf(sdf, a: np.ndarray, b: np.ndarray, r: np.ndarray,
+def capsule_depth(sdf, a: np.ndarray, b: np.ndarray, r: np.ndarray,
                     threads: int = 1) -> np.ndarray:
     """(T, K) penetration depth of K capsules in every frame, one launch per thread; each
     capsule's search starts from its result in the frame before."""
@@ -193,20 +193,20 @@ def penetration_by_class(posed: PosedPrimitives, layout: PrimitiveLayout,
     palm_names = ("left_palm", "right_palm")
     weights = [box_face_weights(local) for local in layout.palm_points_local]
     for cls, key in (("hand-cello_body", "body"), ("hand-fingerboard", "neck")):
-        caps = _capsule_vs_sdf(sdfs[key], a[:, hand], b[:, hand], r[hand], threads)
+        caps = capsule_depth(sdfs[key], a[:, hand], b[:, hand], r[hand], threads)
         palm = _boxes_vs_sdf(sdfs[key], palms, weights, threads)
         out[cls] = _deepest([caps, palm], [tuple(names[i] for i in hand), palm_names])
 
     rest = layout.capsules(groups=("torso", "arm", "leg", "foot", "head"))
     out["body-cello"] = _deepest(
-        [_capsule_vs_sdf(sdfs["all"], a[:, rest], b[:, rest], r[rest], threads)],
+        [capsule_depth(sdfs["all"], a[:, rest], b[:, rest], r[rest], threads)],
         [tuple(names[i] for i in rest)])
 
     if posed.bow_a is not None:
         ba = posed.bow_a.detach().cpu().numpy()
         bb = posed.bow_b.detach().cpu().numpy()
         br = layout.bow_radius
-        out["bow-cello"] = _deepest([_capsule_vs_sdf(sdfs["all"], ba, bb, br, threads)],
+        out["bow-cello"] = _deepest([capsule_depth(sdfs["all"], ba, bb, br, threads)],
                                     [layout.bow_names])
         holder = layout.capsules(exclude=("right_index", "right_middle", "right_ring",
                                           "right_pinky", "right_thumb"))

@@ -52,7 +52,8 @@ LOG_FILE = "log.jsonl"
 FINAL_DIR = "final"
 # Settings a resumed run must share with the run it continues (the rest may change: total
 # steps, logging and checkpoint intervals, workers).
-RESUME_INVARIANTS = ("config", "batch_size", "seed", "ablation", "w_hand", "w_bow", "window",
+RESUME_INVARIANTS = ("config", "batch_size", "seed", "ablation", "w_hand", "w_bow",
+                     "w_penetration", "window",
                      "hop", "lr", "betas", "weight_decay", "warmup_steps", "min_lr_ratio",
                      "ema_decay", "grad_clip", "dropout", "init_stats", "voice_variants",
                      "aug_timbre_dropout", "aug_gain_db", "aug_tilt_db", "aug_eq_db",
@@ -83,6 +84,7 @@ class TrainConfig:
     ablation: str = "hicl_bicl"  # "no_icl" | "hicl" | "hicl_bicl" (ELGAR, Table 2)
     w_hand: float | None = None  # HICL weight override (None: the ablation's)
     w_bow: float | None = None  # BICL weight override
+    w_penetration: float = 0.0  # every penetration class of x̂0 (model.penetration); 0: none
     window: int = 150
     hop: int = 30
     num_workers: int = 2
@@ -165,6 +167,11 @@ def loss_weights_for(config: TrainConfig):
         weights = replace(weights, hand=float(config.w_hand))
     if config.w_bow is not None:
         weights = replace(weights, bow=float(config.w_bow))
+    if config.w_penetration:
+        from elgar_phys.model.losses import PENETRATION_TERMS
+
+        weights = replace(weights, **{name: float(config.w_penetration)
+                                      for name in PENETRATION_TERMS})
     return weights
 
 
@@ -955,6 +962,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="denoiser dropout (default: the named config's)")
     parser.add_argument("--w-hand", type=float, default=None, help="HICL weight override")
     parser.add_argument("--w-bow", type=float, default=None, help="BICL weight override")
+    parser.add_argument("--w-penetration", type=float, default=d.w_penetration,
+                        help="weight of every penetration class of x0_hat (0: none)")
     parser.add_argument("--device", default=d.device, help="auto | cpu | cuda")
     parser.add_argument("--no-bf16", action="store_true", help="float32 on CUDA too")
     parser.add_argument("--init-from", default=None, metavar="CHECKPOINT",

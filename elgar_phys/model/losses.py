@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from elgar_phys import skeleton
-from elgar_phys.kinematics import BodyModel
+from elgar_phys.kinematics import BodyModel, FKResult
 from elgar_phys.model.normalizer import Normalizer
 from elgar_phys.rotations import axis_angle_to_matrix, rot6d_to_matrix
 
@@ -51,6 +51,14 @@ class LossWeights:
     pos_vel: float = 1.0
     hand: float = 1.0  # HICL
     bow: float = 1.0  # BICL
+    # Penetration of x̂0 (elgar_phys.model.penetration), per pair class; 0 leaves a class out
+    # (and all 0 skips the primitives altogether).
+    pen_hand_cello: float = 0.0
+    pen_body_cello: float = 0.0
+    pen_bow_cello: float = 0.0
+    pen_bow_body: float = 0.0
+    pen_fingers_strings: float = 0.0
+    pen_floor: float = 0.0
     length_scale: float = 10.0  # 1/m applied to distances before squaring (10: decimetres)
     foot_contact_speed: float = 0.2  # m/s: ground-truth feet slower than this are in contact
     open_fraction: float = 0.999  # contact fractions at or above this are open strings
@@ -66,6 +74,8 @@ class LossWeights:
 
 
 TERMS = ("simple", "foot", "position", "rot_vel", "pos_vel", "hand", "bow")
+PENETRATION_TERMS = tuple(f"pen_{c}" for c in ("hand_cello", "body_cello", "bow_cello",
+                                               "bow_body", "fingers_strings", "floor"))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -159,6 +169,8 @@ class Posed:
     keypoints: torch.Tensor  # (B, T, 65, 3) 55 joints + 10 fingertips
     frog: torch.Tensor  # (B, T, 3)
     tip: torch.Tensor  # (B, T, 3)
+    fk: FKResult | None = None
+    bow_dir: torch.Tensor | None = None  # (B, T, 3) as predicted (not unit)
 
     @property
     def left_tips(self) -> torch.Tensor:
@@ -191,6 +203,11 @@ class MotionLosses:
         self.nut = torch.tensor(np.array(geom.nut), dtype=torch.float64)
         self.bridge = torch.tensor(np.array(geom.bridge), dtype=torch.float64)
         self._fk_cache: dict[tuple, BodyModel] = {}
+        self.penetration = None
+        if any(getattr(weights, name) > 0 for name in PENETRATION_TERMS):
+            from elgar_phys.model.penetration import PenetrationLoss
+
+            self.penetration = PenetrationLoss(self.body_model, geom)
 
     def _fk_model(self, like: torch.Tensor) -> BodyModel:
         key = (like.device, like.dtype)
@@ -210,7 +227,7 @@ class MotionLosses:
         trans = self.trans.to(x).expand(*lead, 3)
         fk = self._fk_model(x)(full, trans, x[..., ROT_DIMS:])
         return Posed(x[..., :ROT_DIMS], torch.cat([fk.joints, fk.fingertips], -2), fk.frog,
-                     fk.tip)
+                     fk.tip, fk, x[..., ROT_DIMS:])
 
     def __call__(self, x0_hat: torch.Tensor, x0: torch.Tensor, batch: dict
                  ) -> dict[str, torch.Tensor]:
@@ -247,5 +264,17 @@ class MotionLosses:
                                                    fraction >= w.open_fraction)
         out["bow"] = scale_sq * bow_contact_loss(pred.frog, pred.tip, gt.frog, gt.tip, nut,
                                                  bridge, active)
-        out["total"] = sum(getattr(w, name) * out[name] for name in TERMS)
+        terms = TERMS
+        if self.penetration is not None:
+            out.update(self.penetration_terms(pred, string, valid))
+            terms = TERMS + PENETRATION_TERMS
+        out["total"] = sum(getattr(w, name) * out[name] for name in terms)
         return out
+
+    def penetration_terms(self, pred: Posed, string: torch.Tensor, valid: torch.Tensor
+                          ) -> dict[str, torch.Tensor]:
+        """The penetration classes of x̂0 over valid frames, in the position terms' units."""
+        costs = self.penetration(pred.fk, pred.bow_dir, string)
+        scale_sq = self.weights.length_scale ** 2
+        return {f"pen_{name}": scale_sq * _masked_mean(cost, valid)
+                for name, cost in costs.items()}

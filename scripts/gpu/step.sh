@@ -10,7 +10,8 @@
 # LOSSES:W, e.g. "hicl_bicl:4 hicl_bicl:8", gives one run its own, in runs/LOSSES_wW;
 # LOSSES:W:WB also sets the BICL weight, in runs/LOSSES_wW_bWB; LOSSES:W:WB:MODE trains on the
 # set's voice variants (MODE var), with feature augmentation (aug) or both (varaug), in
-# runs/..._MODE), COMPILE=1 (train --compile), VARIANTS=FOLDER (voice variants rendered for
+# runs/..._MODE; LOSSES:W:WB:MODE:PEN adds the penetration losses of x̂0 at weight PEN, in
+# runs/..._pPEN), COMPILE=1 (train --compile), VARIANTS=FOLDER (voice variants rendered for
 # this seed by scripts/render_voice_variants.py, merged into the set once it is built).
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
@@ -18,23 +19,25 @@ ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
 if [ "${BENCH:-0}" = 1 ]; then  # the bench compares graph replay on/off and runs the GPU tests
   GPU_TESTS=${GPU_TESTS:-1}; BENCH_S=$(( ${BENCH_S:-0} > 150 ? ${BENCH_S:-0} : 150 ))
 fi
-run_name() {  # LOSSES[:W[:WB[:MODE]]] -> LOSSES[_wW[_bWB[_MODE]]]
-  local losses w wb mode; IFS=: read -r losses w wb mode <<< "$1"
-  echo $losses${w:+_w$w}${wb:+_b$wb}${mode:+_$mode}
+run_name() {  # LOSSES[:W[:WB[:MODE[:PEN]]]] -> LOSSES[_wW[_bWB[_MODE[_pPEN]]]]
+  local losses w wb mode pen; IFS=: read -r losses w wb mode pen <<< "$1"
+  echo $losses${w:+_w$w}${wb:+_b$wb}${mode:+_$mode}${pen:+_p$pen}
 }
 AUG_ARGS="--aug-timbre-dropout 0.3 --aug-gain-db 12 --aug-tilt-db 12 --aug-eq-db 6 --aug-noise-floor-prob 0.3"
 mode_args() {  # MODE -> the training flags it stands for
   case "$1" in
     var) echo --voice-variants ;; aug) echo $AUG_ARGS ;; varaug) echo --voice-variants $AUG_ARGS ;;
+    plain|"") ;;
   esac
 }
-train_one() {  # ablation[:w_hand[:w_bow[:mode]]] out seconds steps
-  local losses w wb mode; IFS=: read -r losses w wb mode <<< "$1"; w=${w:-$W_HAND}
+train_one() {  # ablation[:w_hand[:w_bow[:mode[:w_penetration]]]] out seconds steps
+  local losses w wb mode pen; IFS=: read -r losses w wb mode pen <<< "$1"; w=${w:-$W_HAND}
   python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $losses \
     --batch-size $B --steps $4 --lr ${LR:-4e-4} --warmup-steps 300 --ema-decay 0.999 \
     --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \
     --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress \
     ${INIT:+--init-from $INIT} ${w:+--w-hand $w} ${wb:+--w-bow $wb} ${COMPILE:+--compile} \
+    ${pen:+--w-penetration $pen} \
     $(mode_args "$mode")
 }
 left=$(( ${SYNTH_END:-$((END - 60))} - $(elapsed) ))

@@ -300,7 +300,8 @@ def _check_amass_keys(path: Path, data: dict[str, np.ndarray]) -> None:
         _fail(f"{path}: 'surface_model_type' is {inputs.shown(model)}, expected "
               f"{SURFACE_MODEL!r} (55 joints)")
     poses = data["poses"]
-    if poses.dtype.kind not in NUMERIC or poses.ndim != 2 or poses.shape[1] != POSE_DIM:
+    if poses.dtype.kind not in NUMERIC or poses.ndim != 2 or poses.shape[1] != POSE_DIM \
+            or not np.all(np.isfinite(poses)):
         return  # validate() names what is wrong with poses itself
     expected = split_poses(poses.astype(np.float64))
     for key in SPLIT_POSE_KEYS:

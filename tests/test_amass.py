@@ -128,3 +128,13 @@ def test_old_files_without_split_keys_still_load(tmp_path):
 def test_real_sample_split_keys_agree(spd_dir):
     m = load_motion(spd_dir / "cello01_smplx.npz")
     assert m.num_frames == 659 and m.fps == 30.0
+
+
+def test_nan_in_poses_is_named_before_the_split_keys(tmp_path):
+    arrays = _amass_arrays(t=20)
+    arrays["poses"] = arrays["poses"].copy()
+    arrays["poses"][3, 10] = np.nan
+    path = tmp_path / "nan.npz"
+    np.savez(path, **arrays)
+    with pytest.raises(MotionError, match="'poses' contains NaN"):
+        load_motion(path)

@@ -294,8 +294,8 @@ def refine_sdfs(geom: CelloGeometry, reach: float) -> dict[str, object]:
 class SDFPairs:
     """Capsules (or points: equal ends) against one SDF, costed on near-surface samples only.
 
-    A refresh measures every capsule exactly but cheaply (bounding-sphere culling), then keeps
-    the axis samples within `band` of contact; between refreshes only those are queried, through
+    A refresh measures every capsule as the check does (`scene.queries.capsule_depth`), then
+    keeps the axis samples, as dense as the check's, within `band` of contact; between refreshes only those are queried, through
     the warp kernels on a ``wp.Tape`` (mode "tape") or by the last query's tangent plane (mode
     "linear", exact at the refresh and several times cheaper).
     """
@@ -311,35 +311,43 @@ class SDFPairs:
         self.index: tuple[torch.Tensor, ...] | None = None
 
     def refresh(self, a: torch.Tensor, b: torch.Tensor) -> None:
+        from elgar_phys.scene.queries import capsule_depth, capsule_pieces
+
         m, c = a.shape[:2]
-        A = a.detach().reshape(-1, 3).cpu().double().numpy()
-        B = b.detach().reshape(-1, 3).cpu().double().numpy()
-        r = np.tile(self.radius, m)
-        # Capsules c apart are one body part in consecutive frames: their searches start from
-        # each other's results (speed only).
-        clear = self.sdf.capsule_clearance(A, B, r, samples=self.samples, per_frame=c)
+        A3 = a.detach().cpu().double().numpy()
+        B3 = b.detach().cpu().double().numpy()
+        # The check's depth and sampling density: a capsule crossing an edge between two of a
+        # sparse set of samples would be clear here and deep in the check.
+        clear = -capsule_depth(self.sdf, A3, B3, self.radius).reshape(-1)
         near = np.flatnonzero(clear < self.band)
+        like = dict(dtype=a.dtype, device=a.device)
         if not near.size:
             empty = torch.zeros(0, dtype=torch.long, device=a.device)
-            like = dict(dtype=a.dtype, device=a.device)
             self.index = (empty, torch.zeros(0, **like), torch.zeros(0, **like), empty)
             self.closest = self.normal = torch.zeros(0, 3, **like)
             return
-        u = np.linspace(0.0, 1.0, self.samples) if self.samples > 1 else np.array([0.5])
-        p = A[near, None] + u[None, :, None] * (B[near] - A[near])[:, None]
-        res = self.sdf.signed_distance(p.reshape(-1, 3))
-        value = np.asarray(res.sdf, dtype=np.float64).reshape(len(near), -1) - r[near, None]
-        cap, k = np.nonzero(value < self.band)
-        flat = near[cap]
-        like = dict(dtype=a.dtype, device=a.device)
+        A, B = A3.reshape(-1, 3), B3.reshape(-1, 3)
+        r = np.tile(self.radius, m)
+        length = np.linalg.norm(B3 - A3, axis=-1).max(axis=0, initial=0.0)
+        per_capsule = (max(self.samples - 1, 1) * capsule_pieces(length, self.radius)
+                       + (self.samples > 1))
+        counts = np.tile(per_capsule, m)[near]
+        owner = np.repeat(near, counts)
+        first = np.repeat(np.cumsum(counts) - counts, counts)
+        u = ((np.arange(len(owner)) - first) / np.maximum(np.repeat(counts, counts) - 1, 1)
+             if self.samples > 1 else np.full(len(owner), 0.5))
+        p = A[owner] + u[:, None] * (B[owner] - A[owner])
+        res = self.sdf.signed_distance(p)
+        value = np.asarray(res.sdf, dtype=np.float64) - r[owner]
+        keep = np.flatnonzero(value < self.band)
+        flat = owner[keep]
         self.index = (torch.as_tensor(flat, device=a.device),
-                      torch.as_tensor(u[k], **like),
+                      torch.as_tensor(u[keep], **like),
                       torch.as_tensor(r[flat] + np.tile(self.margin, m)[flat], **like),
                       torch.as_tensor(flat // c, device=a.device))
         if self.mode == "linear":
-            sel = cap * p.shape[1] + k
-            self.closest = torch.as_tensor(np.asarray(res.closest)[sel], **like)
-            self.normal = torch.as_tensor(np.asarray(res.normal)[sel], **like)
+            self.closest = torch.as_tensor(np.asarray(res.closest)[keep], **like)
+            self.normal = torch.as_tensor(np.asarray(res.normal)[keep], **like)
 
     def _requery(self, p: torch.Tensor) -> None:
         """New tangent planes for the active samples where they are now: a sample that has
@@ -440,6 +448,7 @@ class PhysicsObjective:
         self._sdf_pairs: dict[str, SDFPairs] = {}
         self.sdf_mode = self.config.sdf_mode
         self._near_pairs: dict[str, NearPairs] = {}
+        self._palm_weights_on: dict[tuple, list[torch.Tensor]] = {}
         self._calls = 0
 
     @classmethod
@@ -706,6 +715,16 @@ class PhysicsObjective:
         for pairs in self._sdf_pairs.values():
             pairs.mode = mode
 
+    def _palm_weights(self, like: torch.Tensor) -> list[torch.Tensor]:
+        from elgar_phys.scene.queries import box_face_weights
+
+        key = (like.device, like.dtype)
+        if key not in self._palm_weights_on:
+            self._palm_weights_on[key] = [
+                torch.as_tensor(box_face_weights(local), dtype=like.dtype, device=like.device)
+                for local in self.layout.palm_points_local]
+        return self._palm_weights_on[key]
+
     def penetration_terms(self, fk: FKResult, bow: torch.Tensor, tg: FrameTargets,
                           refresh: bool) -> dict[str, torch.Tensor]:
         """Every pair class of the check, as squared violations of clearance ≥ margin."""
@@ -730,8 +749,9 @@ class PhysicsObjective:
             return hinge_sq_mm(clear).sum() / n
 
         hand = lay.capsules(groups=("hand",))
-        palms = posed.palm_points  # (n, 2, P, 3)
-        pp = palms.reshape(n, -1, 3)
+        # The palm boxes on the check's grid of their faces (queries.box_face_weights).
+        pp = torch.cat([torch.einsum("qp,npc->nqc", w, posed.palm_points[:, i])
+                        for i, w in enumerate(self._palm_weights(a))], 1)
         zero = np.zeros(pp.shape[1])
         for cls, key in (("hand-cello_body", "body"), ("hand-fingerboard", "neck")):
             terms[f"penetration/{cls}"] = (

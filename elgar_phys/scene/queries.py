@@ -36,6 +36,7 @@ CAPSULE_SAMPLES = 9
 # 1-mm hair sampled 9 times over 0.75 m can cross the cello's edge between two samples
 # unseen. Capsules are therefore queried in pieces short enough for this error.
 SAMPLE_ERROR_M = 2.5e-4
+MIN_RADIUS_M = 5e-4  # the radius that sets the sample spacing of zero-radius segments
 # Points on a palm box's faces are queried at most this far apart, for the same reason.
 BOX_SPACING_M = 0.003
 SDF_REACH_M = 0.10
@@ -85,7 +86,8 @@ def capsule_pieces(length: np.ndarray, radius: np.ndarray, samples: int = CAPSUL
                    error: float = SAMPLE_ERROR_M) -> np.ndarray:
     """(K,) number of equal pieces each capsule is queried in: sample spacing at most
     sqrt(8 r · error), so the sampled depth is within about `error` of the true one."""
-    spacing = np.sqrt(8.0 * np.asarray(radius, dtype=np.float64) * error)
+    # Points (radius 0, length 0) are one piece; a bare segment is sampled as a thin capsule.
+    spacing = np.sqrt(8.0 * np.maximum(np.asarray(radius, dtype=np.float64), MIN_RADIUS_M) * error)
     per_piece = max(samples - 1, 1) * spacing
     return np.maximum(1, np.ceil(np.asarray(length, dtype=np.float64) / per_piece)).astype(int)
 

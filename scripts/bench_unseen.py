@@ -63,6 +63,8 @@ def main() -> int:
                         help="the training fonts play the études: the set for choosing a model")
     parser.add_argument("--no-conditions", action="store_true", help="dry, clean recordings")
     parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--pitch-model", choices=("tiny", "full"), default=None,
+                        help="the features' torchcrepe model (default: the checkpoint's)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, help="write every row here")
@@ -89,7 +91,8 @@ def main() -> int:
             config = UnseenConfig(etudes=tuple(args.etudes or ()), voices=tuple(args.voices),
                                   conditions=not args.no_conditions, seed=seed,
                                   steps=args.steps, refine=args.refine, device=args.device,
-                                  role="selection" if args.selection else "evaluation")
+                                  role="selection" if args.selection else "evaluation",
+                                  pitch_model=args.pitch_model)
             rows += [dict(r, seed=seed, model=label or path) for r in run_benchmark(
                 model, config, progress=lambda r: print(
                     f"  {r['etude']:<18} {r['voice']:<22} played "

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +42,7 @@ class UnseenConfig:
     refine: bool = False
     device: str = "cpu"
     role: str = "evaluation"  # or "selection": the training fonts, for choosing a model
+    pitch_model: str | None = None  # the features' tracker; None: the model's own
 
     def __post_init__(self) -> None:
         if self.role not in ("evaluation", "selection"):
@@ -149,15 +150,18 @@ def run_piece(piece: Piece, model, config: UnseenConfig,
     from elgar_phys.model.diffusion import GUIDANCE
     from elgar_phys.synth.sound import write_wav
 
+    spec = model.feature_spec
+    if config.pitch_model is not None:
+        spec = replace(spec, pitch_model=config.pitch_model)
     with tempfile.TemporaryDirectory() as tmp:
         path = write_wav(Path(tmp) / f"{piece.etude}.wav", piece.audio, piece.sample_rate)
-        features = input_features(model.feature_spec, audio=path, device=config.device)
+        features = input_features(spec, audio=path, device=config.device)
         motion = generate(features=features, checkpoint=model, seed=config.seed,
                           guidance=GUIDANCE if config.guidance is None else config.guidance,
                           steps=config.steps, device=config.device, refine=config.refine,
                           warn=lambda msg: None)
     row = {"etude": piece.etude, "voice": piece.voice, **score_motion(motion, piece)}
-    pitch = f0_from_features(features, model.feature_spec)
+    pitch = f0_from_features(features, spec)
     if pitch is not None:
         row.update(f0_accuracy(*pitch, piece.plan))
     track = estimate_f0(piece.audio, piece.sample_rate, pitch_config or PitchConfig(fps=config.fps))

@@ -7,7 +7,9 @@ The recordings are scripts/bench_generate.py's synthetic ones (the project's bow
 different seed each). Both sides run the same settings and the check of each motion against
 its recording (unless --no-check), each side with a fresh pitch cache (ELGAR_PHYS_CACHE), so
 neither reads f0 the other computed. Prints both wall times and their ratio; the separate
-processes run one after another, as a shell loop would.
+processes run one after another, as a shell loop would. What the batch saves is each
+process's start (imports, model and CREPE loads, warp and MuJoCo set-up); the check's CREPE-full
+f0 of every recording is the same work on both sides.
 """
 
 from __future__ import annotations

@@ -55,12 +55,22 @@ def _argv(source: Path, out: Path, checkpoint: Path, *extra: str) -> list[str]:
 
 
 def test_a_folder_with_an_unreadable_file_reports_every_file_and_resumes(checkpoint, tmp_path,
-                                                                         capsys):
+                                                                         capsys, monkeypatch):
+    from elgar_phys import checkpoint as checkpoints
+    from elgar_phys.audio import crepe_model
+
     src = tmp_path / "in"
     good = _recordings(src)
     (src / "broken.wav").write_bytes(b"RIFF but not audio")
     out = tmp_path / "out"
+    loads = []
+    real_load = checkpoints.load_checkpoint
+    monkeypatch.setattr(checkpoints, "load_checkpoint",
+                        lambda *a, **k: loads.append(a) or real_load(*a, **k))
+    crepe_before = crepe_model.cache_info().misses
     assert main(_argv(src, out, checkpoint, "--no-mujoco")) == 1  # one recording unreadable
+    # One model load; at most one load of each CREPE network (the features' and the check's).
+    assert len(loads) == 1 and crepe_model.cache_info().misses - crepe_before <= 2
     captured = capsys.readouterr()
     lines = captured.out.splitlines()
     assert lines[0].startswith("[1/3] broken.wav  ERROR")

@@ -40,7 +40,7 @@ def configure(verbosity: int = 0) -> None:
     logger = logging.getLogger(ROOT)
     logger.setLevel(level)
     if not any(getattr(h, "elgar_phys", False) for h in logger.handlers):
-        handler = _StderrHandler()
+        handler = _StderrHandler(sys.stderr)
         handler.elgar_phys = True
         handler.setFormatter(logging.Formatter("%(message)s"))
         logger.addHandler(handler)
@@ -48,14 +48,16 @@ def configure(verbosity: int = 0) -> None:
 
 
 class _StderrHandler(logging.StreamHandler):
-    """Writes to the sys.stderr of the moment (tests and redirections replace it)."""
+    """Writes to the sys.stderr of the moment (tests and redirections replace it), never to
+    one held since it was made, which may be closed by now."""
 
-    def __init__(self) -> None:
-        super().__init__(sys.stderr)
+    @property
+    def stream(self):
+        return sys.stderr
 
-    def emit(self, record: logging.LogRecord) -> None:
-        self.setStream(sys.stderr)
-        super().emit(record)
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
 
 
 def bars_enabled() -> bool:

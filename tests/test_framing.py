@@ -110,3 +110,42 @@ def test_the_framing_follows_the_motion():
     moved = framing_points(_moved(_demo()))
     assert np.allclose(moved[-11:], default_cello().keypoints)  # the cello stays put
     assert moved[:, 0].max() > still[:, 0].max() + 0.3
+
+
+def test_the_viewer_opens_on_the_framing_view(monkeypatch):
+    """The interactive viewer's first picture is the fitted one (the window itself is not
+    opened here: the launcher is replaced by a stand-in that stops at once)."""
+    import contextlib
+
+    import mujoco
+    import mujoco.viewer
+
+    from elgar_phys import viewer
+    from elgar_phys.framing import framing_view
+
+    seen = {}
+
+    class Window:
+        cam = mujoco.MjvCamera()
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def lock(self):
+            return contextlib.nullcontext()
+
+        def is_running(self):
+            seen.update(type=self.cam.type, lookat=self.cam.lookat.copy(),
+                        distance=self.cam.distance)
+            return False
+
+    monkeypatch.setattr(mujoco.viewer, "launch_passive", lambda *a, **k: Window())
+    motion = _moved(_demo())
+    viewer.view(motion, loop=False)
+    model, _ = viewer._posed_frames(motion)
+    expected = framing_view(motion, float(model.vis.global_.fovy), 16 / 9)
+    assert seen["type"] == mujoco.mjtCamera.mjCAMERA_FREE
+    assert np.allclose(seen["lookat"], expected.lookat) and seen["distance"] == expected.distance

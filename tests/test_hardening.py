@@ -60,11 +60,15 @@ def run_cli(*argv: str) -> tuple[int, str, str]:
 
 def run_process(*argv: str, timeout: float = 120) -> tuple[int, str, str, float]:
     """`elgar-phys argv` as its own process: (exit code, stdout, stderr, peak RSS in MB)."""
-    probe = ("import resource, sys\nfrom elgar_phys.cli import main\n"
+    # VmHWM starts afresh at exec; ru_maxrss would carry the peak of this test process, which
+    # forked the child, and so grow with the tests that ran before.
+    probe = ("import sys\nfrom pathlib import Path\nfrom elgar_phys.cli import main\n"
              "try:\n    code = main(sys.argv[1:])\nexcept SystemExit as e:\n    code = e.code\n"
              "sys.stdout.flush()\n"
-             "print('PEAK_RSS_MB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,"
-             " file=sys.stdout)\nsys.exit(code)\n")
+             "hwm = [l for l in Path('/proc/self/status').read_text().splitlines()"
+             " if l.startswith('VmHWM:')]\n"
+             "print('PEAK_RSS_MB', int(hwm[0].split()[1]) / 1024, file=sys.stdout)\n"
+             "sys.exit(code)\n")
     res = subprocess.run([sys.executable, "-c", probe, *map(str, argv)], capture_output=True,
                          text=True, timeout=timeout)
     peak = float("nan")

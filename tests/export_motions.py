@@ -36,3 +36,25 @@ def project_fk(motion: Motion) -> FKResult:
         return body(motion.rotation_matrices(torch.float64),
                     torch.as_tensor(motion.trans, dtype=torch.float64),
                     None if motion.bow_dir is None else torch.as_tensor(motion.bow_dir))
+
+
+_GENERATED: dict[str, Motion] = {}
+
+
+def generated_motion() -> Motion:
+    """The shipped model's motion for the demo recording (a few DDIM steps: the exporters care
+    about what a generated file holds, not how well it plays); made once per test process."""
+    if "demo" not in _GENERATED:
+        from elgar_phys.checkpoint import load_checkpoint
+        from elgar_phys.generate import (
+            demo_audio_path,
+            generate,
+            input_features,
+            resolve_checkpoint,
+        )
+
+        model = load_checkpoint(resolve_checkpoint(), "cpu")
+        features = input_features(model.feature_spec, audio=demo_audio_path())
+        _GENERATED["demo"] = generate(features=features, checkpoint=model, seed=0, steps=4,
+                                      device="cpu", warn=lambda msg: None)
+    return _GENERATED["demo"]

@@ -151,3 +151,11 @@ def test_euler_channels_do_not_wrap(tmp_path):
     path = write_export(motion, tmp_path / "turn.bvh")
     rows = np.array(bvh.Bvh(path.read_text()).frames, dtype=np.float64)
     assert np.abs(np.diff(rows, axis=0)).max() < 10.0
+
+
+def test_generated_motion_round_trip(tmp_path):
+    from export_motions import generated_motion
+
+    motion = generated_motion()
+    n = motion.num_frames
+    _assert_round_trip(motion, tmp_path / "generated.bvh", frames=[0, n // 2, n - 1])

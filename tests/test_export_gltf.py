@@ -226,3 +226,12 @@ def test_cli_export_and_its_errors(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("elgar-phys: error:"), err
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*written, "bad.npz"])
+
+
+def test_generated_motion_round_trip_glb(tmp_path):
+    from export_motions import generated_motion
+
+    motion = generated_motion()
+    out = write_export(motion, tmp_path / "generated.glb")
+    n = motion.num_frames
+    assert_round_trip(motion, out, [0, n // 2, n - 1])

@@ -146,3 +146,11 @@ def test_capsule_body_follows_the_joints(tmp_path):
             m = np.array(cache.GetLocalToWorldTransform(prim))
             R, p = fk.rotations.numpy()[t, b.body], fk.joints.numpy()[t, b.body]
             np.testing.assert_allclose(m[3, :3], p + R @ np.array(b.center), atol=1e-6)
+
+
+def test_generated_motion_round_trip(tmp_path):
+    from export_motions import generated_motion
+
+    motion = generated_motion()
+    n = motion.num_frames
+    _round_trip(motion, tmp_path / "generated.usdc", frames=[0, n // 2, n - 1])

@@ -224,6 +224,11 @@ def position_metrics(pos: PerformancePositions, targets: PlayingTargets | None,
         series["f0_hz"] = f0
         summary["voiced_frames"] = int(voiced.sum())
         summary["pitch_source"] = targets.source
+        if targets.unsure is not None:
+            unsure = np.zeros(t, dtype=bool)
+            unsure[:n] = targets.unsure[:n]
+            summary["pitch_unsure_frames"] = int(unsure.sum())
+            series["pitch_unsure"] = unsure
         target_string, fcd, is_open = contact_strings(pos.left_fingertips, targets, config)
         summary["fcd_mm"] = fcd.mean_mm
         summary["open_string_frames"] = int(is_open.sum())

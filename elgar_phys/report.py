@@ -38,8 +38,10 @@ def format_report(report: CheckReport) -> str:
              f" ({report.num_frames / report.fps:.1f} s)"]
     src = report.summary.get("pitch_source")
     if src:
+        unsure = report.summary.get("pitch_unsure_frames")
         lines.append(f"  pitch targets from {src}, {report.summary.get('voiced_frames')} "
-                     "voiced frames")
+                     "voiced frames" + ("" if unsure is None else
+                                        f", {unsure} unsure left out (low tracker confidence)"))
     unmeasured = pitch_unmeasured(report.summary, report.num_frames)
     for key, label, spec in _SUMMARY_ROWS:
         if key in report.summary:

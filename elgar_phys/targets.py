@@ -27,6 +27,9 @@ class PlayingTargets:
     source: str  # "audio:<method>" or "motion f0"
     audio_sha256: str | None = None
     audio_duration_s: float | None = None  # the recording's own length (None without audio)
+    # (T,) bool: frames the tracker calls voiced but with low confidence; they are left out of
+    # `voiced` (and so of every pitch figure) rather than guessed. None: not asked.
+    unsure: np.ndarray | None = None
 
     @property
     def num_frames(self) -> int:
@@ -45,8 +48,9 @@ class PlayingTargets:
         return cand, mask, frac
 
 
-def _align_track(track, fps: float, n: int, audio_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(f0, voiced) of a pitch track on `n` frames at `fps`, by nearest frame.
+def _align_track(track, fps: float, n: int, audio_s: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(f0, voiced, confidence) of a pitch track on `n` frames at `fps`, by nearest frame.
 
     Frames past the recording's end (or past what was tracked) are unvoiced, so a short
     recording leaves the rest of the motion without pitch targets instead of repeating the
@@ -58,7 +62,8 @@ def _align_track(track, fps: float, n: int, audio_s: float) -> tuple[np.ndarray,
     idx = np.minimum(idx, len(track) - 1)
     f0 = np.asarray(track.f0_hz, dtype=np.float64)[idx]
     voiced = np.asarray(track.voiced, dtype=bool)[idx]
-    return np.where(inside, f0, 0.0), voiced & inside
+    confidence = np.asarray(track.confidence, dtype=np.float64)[idx]
+    return np.where(inside, f0, 0.0), voiced & inside, np.where(inside, confidence, 0.0)
 
 
 def targets_from_f0(f0_hz: np.ndarray, voiced: np.ndarray | None = None,
@@ -71,13 +76,21 @@ def targets_from_f0(f0_hz: np.ndarray, voiced: np.ndarray | None = None,
     return PlayingTargets(np.where(v, f0, 0.0), v, points, fractions, mask, source, audio_sha256)
 
 
+# Voiced frames below this tracker confidence are unsure: marked, and left out of the pitch
+# targets (so of every pitch figure) rather than guessed; chosen on the training fonts' études
+# (scripts/pitch_certainty.py).
+UNSURE_BELOW = 0.7
+
+
 def targets_from_audio(path: str | Path, num_frames: int, fps: float,
-                       geom: CelloGeometry | None = None, pitch_config=None) -> PlayingTargets:
+                       geom: CelloGeometry | None = None, pitch_config=None,
+                       unsure_below: float | None = UNSURE_BELOW) -> PlayingTargets:
     """f0 of the recording (cached by audio hash) on exactly the motion's `num_frames` frames.
 
     Only the motion's duration (plus a margin) is decoded, so a long recording costs memory and
     time for the overlap only. `audio_duration_s` on the result lets the caller warn when the
-    recording and the motion differ in length.
+    recording and the motion differ in length. Voiced frames whose tracker confidence is below
+    `unsure_below` are `unsure` and left unvoiced (None: every voiced frame counts).
     """
     from elgar_phys.audio import PitchConfig, audio_duration_s, pitch_track
 
@@ -86,10 +99,15 @@ def targets_from_audio(path: str | Path, num_frames: int, fps: float,
     config = pitch_config or PitchConfig()
     audio_s = audio_duration_s(path)
     track = pitch_track(path, config, max_seconds=num_frames / fps + AUDIO_MARGIN_S)
-    f0, voiced = _align_track(track, fps, num_frames, audio_s)
+    f0, voiced, confidence = _align_track(track, fps, num_frames, audio_s)
+    unsure = None
+    if unsure_below is not None:
+        unsure = voiced & (confidence < unsure_below)
+        voiced = voiced & ~unsure
     targets = targets_from_f0(f0, voiced, geom, source=f"audio:{track.method}",
                               audio_sha256=track.audio_sha256)
     targets.audio_duration_s = audio_s
+    targets.unsure = unsure
     return targets
 
 

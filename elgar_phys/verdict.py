@@ -14,13 +14,14 @@ from pathlib import Path
 
 from elgar_phys.check import CheckConfig, CheckReport, Thresholds, check_motion
 from elgar_phys.motion import Motion
-from elgar_phys.targets import MIN_VOICED_SHARE
+from elgar_phys.targets import MIN_VOICED_SHARE, UNSURE_BELOW
 
 
 @dataclass(frozen=True)
 class VerdictConfig:
     with_mujoco: bool = True
     pitch_model: str = "full"  # the check's tracker: torchcrepe "full" or "tiny"
+    unsure_below: float | None = UNSURE_BELOW  # see elgar_phys.targets; None: all frames count
 
 
 def check_against(motion: Motion, audio: str | Path | None = None,
@@ -36,7 +37,8 @@ def check_against(motion: Motion, audio: str | Path | None = None,
     warn = warn or (lambda message: None)
     if audio is not None:
         targets = targets_from_audio(audio, motion.num_frames, motion.fps,
-                                     pitch_config=PitchConfig(model=config.pitch_model))
+                                     pitch_config=PitchConfig(model=config.pitch_model),
+                                     unsure_below=config.unsure_below)
         mismatch = overlap_warning(audio, motion_path or name, targets, motion.fps)
         if mismatch:
             warn(mismatch)

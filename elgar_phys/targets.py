@@ -89,8 +89,9 @@ def targets_from_audio(path: str | Path, num_frames: int, fps: float,
 
     Only the motion's duration (plus a margin) is decoded, so a long recording costs memory and
     time for the overlap only. `audio_duration_s` on the result lets the caller warn when the
-    recording and the motion differ in length. Voiced frames whose tracker confidence is below
-    `unsure_below` are `unsure` and left unvoiced (None: every voiced frame counts).
+    recording and the motion differ in length. Voiced frames whose CREPE confidence is below
+    `unsure_below` are `unsure` and left unvoiced (None, or another tracker: every voiced
+    frame counts).
     """
     from elgar_phys.audio import PitchConfig, audio_duration_s, pitch_track
 
@@ -101,7 +102,7 @@ def targets_from_audio(path: str | Path, num_frames: int, fps: float,
     track = pitch_track(path, config, max_seconds=num_frames / fps + AUDIO_MARGIN_S)
     f0, voiced, confidence = _align_track(track, fps, num_frames, audio_s)
     unsure = None
-    if unsure_below is not None:
+    if unsure_below is not None and track.method.startswith("crepe"):  # CREPE's confidence
         unsure = voiced & (confidence < unsure_below)
         voiced = voiced & ~unsure
     targets = targets_from_f0(f0, voiced, geom, source=f"audio:{track.method}",

@@ -30,6 +30,7 @@ from elgar_phys.evaluation.unseen import (
     UnseenConfig,
     render_piece,
 )
+from elgar_phys.metrics import within_cents
 
 
 def track(args: argparse.Namespace) -> int:
@@ -60,19 +61,15 @@ def track(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cents(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ok = (a > 0) & (b > 0)
-    return np.where(ok, 1200 * np.abs(np.log2(np.where(ok, a, 1) / np.where(ok, b, 1))), np.inf)
-
-
 RULES = {
     "none": lambda d: np.zeros_like(d["full_voiced"]),
     "confidence < 0.7": lambda d: d["full_conf"] < 0.7,
     "confidence < 0.8": lambda d: d["full_conf"] < 0.8,
-    "full and tiny disagree": lambda d: _cents(d["full_f0"], d["tiny_f0"])
-    > STEADY_TOLERANCE_CENTS,
-    "disagree or confidence < 0.7": lambda d: (_cents(d["full_f0"], d["tiny_f0"])
-                                               > STEADY_TOLERANCE_CENTS) | (d["full_conf"] < 0.7),
+    "full and tiny disagree": lambda d: ~within_cents(d["full_f0"], d["tiny_f0"],
+                                                      STEADY_TOLERANCE_CENTS),
+    "disagree or confidence < 0.7": lambda d: ~within_cents(d["full_f0"], d["tiny_f0"],
+                                                            STEADY_TOLERANCE_CENTS)
+    | (d["full_conf"] < 0.7),
 }
 
 
@@ -92,7 +89,7 @@ def rules(args: argparse.Namespace) -> int:
             d = {k: v[:n] for k, v in d.items()}
             voiced = d["steady"] & d["full_voiced"]
             sure = voiced & ~flag(d)
-            ok = _cents(d["full_f0"], d["written"]) <= STEADY_TOLERANCE_CENTS
+            ok = within_cents(d["full_f0"], d["written"], STEADY_TOLERANCE_CENTS)
             voiced_all += voiced.sum()
             unsure += (voiced & ~sure).sum()
             right += (ok & sure).sum()

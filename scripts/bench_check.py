@@ -24,10 +24,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from elgar_phys.cello import cello_meshes, default_cello
-from elgar_phys.check import CheckConfig, check_motion, motion_positions
-from elgar_phys.kinematics import BodyModel
-from elgar_phys.motion import Motion, load_motion
+from elgar_phys.audio.targets import targets_from_f0
+from elgar_phys.check.measure import CheckConfig, check_motion
+from elgar_phys.geometry.cello import default_cello
+from elgar_phys.geometry.cello_mesh import cello_meshes
+from elgar_phys.geometry.kinematics import BodyModel
+from elgar_phys.motion.file import Motion, load_motion
+from elgar_phys.motion.positions import motion_positions
 from elgar_phys.scene.primitives import pose_primitives, primitive_layout
 from elgar_phys.scene.queries import (
     BODY_PARTS,
@@ -36,7 +39,6 @@ from elgar_phys.scene.queries import (
     penetration_by_class,
 )
 from elgar_phys.scene.warp_runtime import default_device
-from elgar_phys.targets import targets_from_f0
 
 ROOT = Path(__file__).resolve().parents[1]
 SPD = ROOT.parent / "shared" / "reference" / "spd_cello01"

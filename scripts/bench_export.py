@@ -21,9 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from elgar_phys.cli import demo_motion_path
 from elgar_phys.export import ExportOptions, write_export
-from elgar_phys.motion import Motion, load_motion
+from elgar_phys.motion.file import Motion, demo_motion_path, load_motion
 
 
 def tiled(motion: Motion, frames: int, noise_rad: float = 1e-3) -> Motion:
@@ -47,7 +46,7 @@ def main() -> None:
         suffixes.append(".glb")
     if importlib.util.find_spec("pxr"):
         suffixes += [".usdc", ".usda"]
-    from elgar_phys.cello import cello_meshes
+    from elgar_phys.geometry.cello_mesh import cello_meshes
 
     cello_meshes()
     print(f"{motion.num_frames} frames at {motion.fps:g} fps")

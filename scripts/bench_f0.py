@@ -19,7 +19,8 @@ import time
 import numpy as np
 import torch
 
-from elgar_phys.audio import PITCH_SR, PitchConfig, crepe_model, estimate_f0, load_audio
+from elgar_phys.audio.decode import PITCH_SR, load_audio
+from elgar_phys.audio.f0 import PitchConfig, crepe_model, estimate_f0
 
 METHODS = {
     "crepe-tiny": PitchConfig(method="crepe", model="tiny"),

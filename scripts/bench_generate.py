@@ -65,13 +65,13 @@ def resident_peak_mb() -> float:
 def load_model(device: str, config: str, checkpoint: str | None):
     import torch
 
-    from elgar_phys.checkpoint import LoadedModel, load_checkpoint
-    from elgar_phys.features import FeatureSpec
-    from elgar_phys.generate import default_model_dir, package_data
+    from elgar_phys.audio.features import FeatureSpec
+    from elgar_phys.model.checkpoint import LoadedModel, load_checkpoint
     from elgar_phys.model.denoiser import Denoiser, DenoiserConfig
     from elgar_phys.model.diffusion import Diffusion, DiffusionConfig
     from elgar_phys.model.normalizer import Normalizer
-    from elgar_phys.motion import load_motion, to_model_vector
+    from elgar_phys.motion.file import load_motion, to_model_vector
+    from elgar_phys.pipeline.generate import default_model_dir, package_data
 
     path = Path(checkpoint) if checkpoint else default_model_dir()
     if (path / "config.json").is_file() and (checkpoint or config == "default"):
@@ -93,14 +93,14 @@ def run_one(wav: Path, seconds: float, device: str, config: str, checkpoint: str
             cuda_graphs: bool = True, batch_windows: int | None = None) -> dict:
     import torch
 
-    from elgar_phys.features import features_from_file
-    from elgar_phys.generate import (
+    from elgar_phys.audio.features import features_from_file
+    from elgar_phys.motion.file import from_model_vector
+    from elgar_phys.pipeline.generate import (
         GenerateConfig,
         f0_from_features,
         sample_motion_vectors,
         with_targets,
     )
-    from elgar_phys.motion import from_model_vector
 
     torch.set_num_threads(max(1, torch.get_num_threads()))
     model, source = load_model(device, config, checkpoint)

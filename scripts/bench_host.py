@@ -20,10 +20,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-import elgar_phys.audio as audio_mod
-from elgar_phys.features import features_from_file
-from elgar_phys.generate import f0_from_features, load_checkpoint, resolve_checkpoint, with_targets
-from elgar_phys.motion import from_model_vector
+import elgar_phys.audio.f0 as audio_mod
+from elgar_phys.audio.features import features_from_file
+from elgar_phys.motion.file import from_model_vector
+from elgar_phys.pipeline.generate import (
+    f0_from_features,
+    load_checkpoint,
+    resolve_checkpoint,
+    with_targets,
+)
 
 
 def best_ms(fn, repeats: int) -> float:

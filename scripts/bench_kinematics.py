@@ -15,8 +15,8 @@ from functools import partial
 
 import torch
 
-from elgar_phys.kinematics import BodyModel
-from elgar_phys.rotations import axis_angle_to_matrix
+from elgar_phys.geometry.kinematics import BodyModel
+from elgar_phys.geometry.rotations import axis_angle_to_matrix
 
 
 def _timed(fn, repeats: int) -> float:

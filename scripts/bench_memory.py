@@ -24,8 +24,7 @@ import numpy as np
 
 
 def long_motion(path: Path, minutes: float) -> Path:
-    from elgar_phys.cli import demo_motion_path
-    from elgar_phys.motion import Motion, load_motion, save_motion
+    from elgar_phys.motion.file import Motion, demo_motion_path, load_motion, save_motion
 
     demo = load_motion(demo_motion_path())
     reps = int(np.ceil(minutes * 60 * demo.fps / demo.num_frames))
@@ -41,8 +40,8 @@ def long_motion(path: Path, minutes: float) -> Path:
 
 
 def long_recording(path: Path, minutes: float) -> Path:
-    from elgar_phys.audio import load_audio
-    from elgar_phys.generate import demo_audio_path
+    from elgar_phys.audio.decode import load_audio
+    from elgar_phys.pipeline.generate import demo_audio_path
     from elgar_phys.synth.sound import write_wav
 
     samples, _ = load_audio(demo_audio_path(), sr=16000)

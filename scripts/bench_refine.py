@@ -26,14 +26,14 @@ import time
 import numpy as np
 import torch
 
-from elgar_phys.motion import Motion, load_motion
-from elgar_phys.objective import ObjectiveConfig
-from elgar_phys.refine import RefineConfig, refine_motion
-from elgar_phys.targets import targets_for_motion, targets_from_f0
+from elgar_phys.audio.targets import targets_for_motion, targets_from_f0
+from elgar_phys.motion.file import Motion, load_motion
+from elgar_phys.physics.objective import ObjectiveConfig
+from elgar_phys.physics.refine import RefineConfig, refine_motion
 
 
 def tiled_demo(frames: int) -> Motion:
-    from elgar_phys.cli import demo_motion_path
+    from elgar_phys.motion.file import demo_motion_path
 
     m = load_motion(demo_motion_path())
     reps = int(np.ceil(frames / m.num_frames))
@@ -53,7 +53,7 @@ def shifted_targets(m: Motion):
 
 def _generate_modes(args) -> dict[str, dict]:
     """GenerateConfig overrides and the refine flag of each compared mode."""
-    from elgar_phys.guidance import GuidanceConfig
+    from elgar_phys.physics.guidance import GuidanceConfig
 
     guide = GuidanceConfig(**{k: v for k, v in (
         ("strength", args.guide_strength), ("schedule", args.guide_schedule),
@@ -70,14 +70,14 @@ def _generate_modes(args) -> dict[str, dict]:
 
 
 def _figures(motion: Motion, targets) -> dict[str, float]:
-    from elgar_phys.check import CheckConfig, check_motion
-    from elgar_phys.objective import PhysicsObjective
+    from elgar_phys.check.measure import CheckConfig, check_motion
+    from elgar_phys.physics.objective import PhysicsObjective
 
     report = check_motion(motion, targets, config=CheckConfig(with_mujoco=False))
     s = report.summary
     worst = max(report.classes.values(), key=lambda c: c["max_mm"])
     with torch.no_grad():
-        from elgar_phys.motion import to_model_vector
+        from elgar_phys.motion.file import to_model_vector
 
         total = PhysicsObjective()(to_model_vector(motion).float(), targets, refresh=True)
     return {"fcd": s["fcd_mm"], "bsd": s["bsd_mm"], "pitch": s["implied_pitch_accuracy"],
@@ -89,8 +89,8 @@ def _figures(motion: Motion, targets) -> dict[str, float]:
 
 def bench_generate(args) -> None:
     """Plain generation vs the refine modes, one recording after another."""
-    from elgar_phys import generate as gen
-    from elgar_phys.checkpoint import load_checkpoint
+    from elgar_phys.model.checkpoint import load_checkpoint
+    from elgar_phys.pipeline import generate as gen
 
     model = load_checkpoint(gen.resolve_checkpoint(args.checkpoint), "cpu")
     spec = model.feature_spec

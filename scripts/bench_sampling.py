@@ -19,7 +19,7 @@ import time
 
 import torch
 
-from elgar_phys.features import FeatureSpec
+from elgar_phys.audio.features import FeatureSpec
 from elgar_phys.model.denoiser import Denoiser, DenoiserConfig, count_parameters
 from elgar_phys.model.diffusion import GUIDANCE, Diffusion
 from elgar_phys.model.longform import sample_long

@@ -18,8 +18,8 @@ import sys
 CHILD = """
 import sys, time
 import numpy as np, torch
-from elgar_phys import generate as gen
-from elgar_phys.checkpoint import load_checkpoint
+from elgar_phys.pipeline import generate as gen
+from elgar_phys.model.checkpoint import load_checkpoint
 frames, steps, chunk, batch = (int(v) for v in sys.argv[1:5])
 model = load_checkpoint(gen.resolve_checkpoint(None), "cpu")
 feats = np.random.default_rng(0).standard_normal((frames, model.feature_spec.dim))

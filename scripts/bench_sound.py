@@ -25,8 +25,8 @@ import time
 import numpy as np
 import torch
 
-from elgar_phys.audio import PitchConfig
-from elgar_phys.synth.body import body_impulse_response, body_response
+from elgar_phys.audio.f0 import PitchConfig
+from elgar_phys.synth.body_resonance import body_impulse_response, body_response
 from elgar_phys.synth.phrases import controls_from_notes, f0_recovery, random_notes
 from elgar_phys.synth.sound import VOICES, render_audio
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import torch
 
-from elgar_phys.train import TrainConfig, train, wall_steps_per_s
+from elgar_phys.model.train import TrainConfig, train, wall_steps_per_s
 
 
 def steady_steps_per_s(log: Path, warm: int, batch: int) -> float:

@@ -72,8 +72,8 @@ def main() -> int:
     args.voices = args.voices or list(SELECTION_VOICES if args.selection else EVALUATION_VOICES)
     torch.set_num_threads(args.threads)
 
-    from elgar_phys.checkpoint import load_checkpoint
-    from elgar_phys.generate import resolve_checkpoint
+    from elgar_phys.model.checkpoint import load_checkpoint
+    from elgar_phys.pipeline.generate import resolve_checkpoint
     from elgar_phys.synth.sound import available_voices
 
     missing = [v for v in args.voices if v not in available_voices()]
@@ -111,7 +111,7 @@ def main() -> int:
         all_rows += rows
     print(f"\n{time.perf_counter() - started:.0f} s")
     if args.json:
-        from elgar_phys import atomic
+        from elgar_phys.core import atomic
 
         clean = [{k: (None if isinstance(v, float) and not np.isfinite(v) else v)
                   for k, v in r.items()} for r in all_rows]

@@ -14,10 +14,10 @@ import argparse
 import numpy as np
 import torch
 
-from elgar_phys.cello import default_cello
-from elgar_phys.check import motion_positions
-from elgar_phys.kinematics import BodyModel
-from elgar_phys.motion import load_motion
+from elgar_phys.geometry.cello import default_cello
+from elgar_phys.geometry.kinematics import BodyModel
+from elgar_phys.motion.file import load_motion
+from elgar_phys.motion.positions import motion_positions
 from elgar_phys.scene.pose import motion_qpos, scene_model
 from elgar_phys.scene.primitives import pose_primitives, primitive_layout
 from elgar_phys.scene.queries import PAIR_CLASSES, penetration_by_class

@@ -50,9 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="auto", help="auto: cuda:LOCAL_RANK, else cpu")
     args = parser.parse_args(argv)
 
-    from elgar_phys import batch
     from elgar_phys.errors import UsageError
-    from elgar_phys.generate import GenerateConfig
+    from elgar_phys.pipeline import batch
+    from elgar_phys.pipeline.generate import GenerateConfig
 
     rank, world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
     device = _device(args.device, int(os.environ.get("LOCAL_RANK", 0)))

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from elgar_phys.bow import BowGeometry
-from elgar_phys.cello import default_cello
+from elgar_phys.geometry.bow import BowGeometry
+from elgar_phys.geometry.cello import default_cello
 from elgar_phys.synth.performer import demo_passage, passage_targets
 from elgar_phys.synth.sound import SoundControls, render_audio, write_wav
 

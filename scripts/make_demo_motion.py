@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from elgar_phys.motion import save_motion
+from elgar_phys.motion.file import save_motion
 from elgar_phys.synth.performer import Note, PerformerConfig, passage_targets, perform
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -38,12 +38,12 @@ def held_out(data: Path, split: str) -> list[str]:
 def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance: float,
              device: str, refine: bool = False, repair: bool = True, seed: int = 0
              ) -> list[dict]:
-    from elgar_phys.check import CheckConfig, check_motion
-    from elgar_phys.checkpoint import load_checkpoint
-    from elgar_phys.features import FeatureSpec
-    from elgar_phys.generate import generate
-    from elgar_phys.motion import load_motion
-    from elgar_phys.targets import targets_from_audio
+    from elgar_phys.audio.features import FeatureSpec
+    from elgar_phys.audio.targets import targets_from_audio
+    from elgar_phys.check.measure import CheckConfig, check_motion
+    from elgar_phys.model.checkpoint import load_checkpoint
+    from elgar_phys.motion.file import load_motion
+    from elgar_phys.pipeline.generate import generate
 
     model = load_checkpoint(checkpoint, device)
     manifest = json.loads((data / "manifest.json").read_text())

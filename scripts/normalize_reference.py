@@ -16,12 +16,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from elgar_phys.audio import PitchConfig
-from elgar_phys.capture import align_capture
-from elgar_phys.check import PerformancePositions, motion_positions, position_metrics
-from elgar_phys.motion import load_motion
-from elgar_phys.normalize import NormalizeConfig, normalize_capture
-from elgar_phys.targets import targets_from_audio
+from elgar_phys.audio.f0 import PitchConfig
+from elgar_phys.audio.targets import targets_from_audio
+from elgar_phys.capture.keypoints import align_capture
+from elgar_phys.capture.normalize import NormalizeConfig, normalize_capture
+from elgar_phys.check.measure import position_metrics
+from elgar_phys.motion.file import load_motion
+from elgar_phys.motion.positions import PerformancePositions, motion_positions
 
 ROOT = Path(__file__).resolve().parents[1]
 ROWS = (("fcd_mm", "FCD (mm)"), ("implied_pitch_accuracy", "implied-pitch accuracy"),
@@ -57,7 +58,7 @@ def main() -> None:
     result = normalize_capture(kp, NormalizeConfig())
     seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
     if args.out is not None:
-        from elgar_phys.motion import save_motion
+        from elgar_phys.motion.file import save_motion
 
         save_motion(result.motion, args.out)
     columns = {"raw capture": position_metrics(raw, targets)[0],

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from elgar_phys.core.pitch import within_cents
 from elgar_phys.evaluation.unseen import (
     EVALUATION_VOICES,
     SELECTION_VOICES,
@@ -30,11 +31,10 @@ from elgar_phys.evaluation.unseen import (
     UnseenConfig,
     render_piece,
 )
-from elgar_phys.metrics import within_cents
 
 
 def track(args: argparse.Namespace) -> int:
-    from elgar_phys.audio import PitchConfig, estimate_f0
+    from elgar_phys.audio.f0 import PitchConfig, estimate_f0
     from elgar_phys.synth.etudes import etude_names
     from elgar_phys.synth.phrases import steady_frames
 

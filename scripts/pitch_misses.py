@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from elgar_phys.core import pitch
 from elgar_phys.model.diffusion import GUIDANCE
 
 CAUSES = ("no finger down", "another string", "a bridge-side finger down too",
@@ -45,16 +46,16 @@ def miss_causes(tips: np.ndarray, series: dict[str, np.ndarray], voiced: np.ndar
     and (T,) the distance (m) to the string of the nearest finger at the right stop (inf where
     none is). `series`: the check's per-frame series of the motion (implied pitch, f0,
     strings)."""
-    from elgar_phys import metrics
+    from elgar_phys.check import metrics
 
     f0, stop_string = series["f0_hz"], series["stop_string"]
     t = np.arange(len(f0))
-    off = ~metrics.within_cents(series["implied_pitch_hz"], f0)
+    off = ~pitch.within_cents(series["implied_pitch_hz"], f0)
     missed = voiced & (f0 > 0) & off
     string = np.maximum(stop_string, 0)
     dist, frac = (x[t, :, string] for x in metrics.string_geometry(tips, geom.nut, geom.bridge))
     # (T, F): at the right stop
-    right = metrics.within_cents(geom.open_pitch_hz[string][:, None] / frac, f0[:, None])
+    right = pitch.within_cents(geom.open_pitch_hz[string][:, None] / frac, f0[:, None])
     touch = dist <= touch_m
     cause = np.full(len(f0), -1)
     cause[missed] = 4
@@ -71,10 +72,9 @@ LAGS = (-2, -1, 0, 1, 2)
 
 def frames_to_note_change(f0: np.ndarray) -> np.ndarray:
     """(T,) frames from each frame to the nearest note change, capped at NEAR_CHANGE."""
-    from elgar_phys import metrics
 
     voiced = f0 > 0
-    jump = ~metrics.within_cents(f0[1:], f0[:-1])
+    jump = ~pitch.within_cents(f0[1:], f0[:-1])
     step = (jump & voiced[1:] & voiced[:-1]) | (voiced[1:] != voiced[:-1])
     changes = np.nonzero(step)[0] + 1
     if not len(changes):
@@ -88,14 +88,13 @@ def right_when_moved(implied_hz: np.ndarray, f0: np.ndarray, voiced: np.ndarray
                      ) -> np.ndarray:
     """(len(LAGS), 2) frames right and voiced frames with the motion moved by each lag (a
     positive lag compares frame t + lag of the motion with frame t of the audio)."""
-    from elgar_phys import metrics
 
     T, out = len(f0), np.zeros((len(LAGS), 2), int)
     for i, lag in enumerate(LAGS):
         audio = slice(max(0, -lag), T - max(0, lag))
         moved = slice(max(0, lag), T + min(0, lag))
         v = voiced[audio]
-        out[i] = int((v & metrics.within_cents(implied_hz[moved], f0[audio])).sum()), int(v.sum())
+        out[i] = int((v & pitch.within_cents(implied_hz[moved], f0[audio])).sum()), int(v.sum())
     return out
 
 
@@ -116,7 +115,7 @@ def bridge_side_heights(tips: np.ndarray, ref_tips: np.ndarray, geom, touch_m: f
     """Distance (m) of each stopped frame's nearest bridge-side finger to the reference's
     stopped string, the playing finger being the reference's (nearest the bridge of those
     touching)."""
-    from elgar_phys import metrics
+    from elgar_phys.check import metrics
 
     _, ref_string = metrics.implied_pitch(ref_tips, geom.nut, geom.bridge, geom.open_pitch_hz,
                                           touch_m)
@@ -153,13 +152,14 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
-    from elgar_phys.cello import default_cello
-    from elgar_phys.check import CheckConfig, check_motion, chunked_positions
-    from elgar_phys.checkpoint import load_checkpoint
-    from elgar_phys.features import FeatureSpec
-    from elgar_phys.generate import OVERLAP_FRAMES, default_model_dir, generate
-    from elgar_phys.motion import load_motion, save_motion
-    from elgar_phys.targets import targets_from_audio
+    from elgar_phys.audio.features import FeatureSpec
+    from elgar_phys.audio.targets import targets_from_audio
+    from elgar_phys.check.measure import CheckConfig, check_motion
+    from elgar_phys.geometry.cello import default_cello
+    from elgar_phys.model.checkpoint import load_checkpoint
+    from elgar_phys.motion.file import load_motion, save_motion
+    from elgar_phys.motion.positions import chunked_positions
+    from elgar_phys.pipeline.generate import OVERLAP_FRAMES, default_model_dir, generate
 
     geom, touch_m = default_cello(), CheckConfig().touch_threshold_m
     manifest = json.loads((args.data / "manifest.json").read_text())

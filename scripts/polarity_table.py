@@ -35,7 +35,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--reference", type=Path, default=ROOT.parent / "shared" / "reference")
     args = parser.parse_args()
-    from elgar_phys.features import FeatureSpec, frame_centres, polarity_columns
+    from elgar_phys.audio.features import FeatureSpec, frame_centres, polarity_columns
     from elgar_phys.synth.plan import plan_performance
     from elgar_phys.synth.score import ScoreConfig, generate_score
     from elgar_phys.synth.sound import VOICES, render_audio
@@ -56,11 +56,11 @@ def main() -> None:
     if not spd.exists():
         print(f"{spd}: not found, real recording skipped")
         return
-    from elgar_phys import metrics
-    from elgar_phys.audio import load_audio
-    from elgar_phys.cello import default_cello
-    from elgar_phys.check import motion_positions
-    from elgar_phys.motion import load_motion
+    from elgar_phys.audio.decode import load_audio
+    from elgar_phys.check import metrics
+    from elgar_phys.geometry.cello import default_cello
+    from elgar_phys.motion.file import load_motion
+    from elgar_phys.motion.positions import motion_positions
 
     real = load_motion(spd / "cello01_smplx.npz",
                        bow=spd / "cello01_bow_contact_instrument_frame.npz")

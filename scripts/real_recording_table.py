@@ -48,12 +48,11 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
-    from elgar_phys.check import CheckConfig, check_motion
-    from elgar_phys.checkpoint import load_checkpoint
-    from elgar_phys.generate import default_model_dir, generate
-    from elgar_phys.guidance import targets_window
-    from elgar_phys.motion import load_motion
-    from elgar_phys.targets import targets_from_audio
+    from elgar_phys.audio.targets import targets_from_audio, targets_window
+    from elgar_phys.check.measure import CheckConfig, check_motion
+    from elgar_phys.model.checkpoint import load_checkpoint
+    from elgar_phys.motion.file import load_motion
+    from elgar_phys.pipeline.generate import default_model_dir, generate
 
     spd = args.reference / "spd_cello01"
     wav = spd / "cello01.wav"

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from elgar_phys.cli import _motion_files, demo_motion_path
+from elgar_phys.check.realism import clip_signals, motion_statistics, ratio_flags
+from elgar_phys.cli.check import motion_files
 from elgar_phys.errors import UsageError
-from elgar_phys.motion import MotionError, load_motion
-from elgar_phys.realism import clip_signals, motion_statistics, ratio_flags
+from elgar_phys.motion.file import MotionError, demo_motion_path, load_motion
 
 ROOT = Path(__file__).resolve().parents[1]
 SPD = ROOT.parent / "shared" / "reference" / "spd_cello01"
@@ -54,8 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--factor", type=float, default=1.5)
     args = parser.parse_args(argv)
     try:
-        synthetic_files = _motion_files(args.motions or [demo_motion_path()])
-        real_files = _motion_files(args.real)
+        synthetic_files = motion_files(args.motions or [demo_motion_path()])
+        real_files = motion_files(args.real)
         synthetic = _statistics(synthetic_files, None)
         real = _statistics(real_files, args.real_bow)
     except (UsageError, MotionError) as err:

@@ -15,12 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from elgar_phys.audio import PitchConfig
-from elgar_phys.capture import align_capture
-from elgar_phys.check import PerformancePositions, check_motion, position_metrics
-from elgar_phys.motion import load_motion
-from elgar_phys.report import format_report
-from elgar_phys.targets import targets_from_audio
+from elgar_phys.audio.f0 import PitchConfig
+from elgar_phys.audio.targets import targets_from_audio
+from elgar_phys.capture.keypoints import align_capture
+from elgar_phys.check.measure import check_motion, position_metrics
+from elgar_phys.check.report import format_report
+from elgar_phys.motion.file import load_motion
+from elgar_phys.motion.positions import PerformancePositions
 
 ROOT = Path(__file__).resolve().parents[1]
 ROWS = ("fcd_mm", "bsd_mm", "implied_pitch_accuracy", "played_pitch_accuracy",

@@ -18,13 +18,13 @@ from pathlib import Path
 
 import torch
 
-from elgar_phys.audio import PitchConfig
-from elgar_phys.check import CheckConfig, check_motion
-from elgar_phys.motion import load_motion, save_motion
-from elgar_phys.objective import ObjectiveConfig
-from elgar_phys.refine import RefineConfig, joint_deviation_mm, refine_motion
-from elgar_phys.report import format_report
-from elgar_phys.targets import targets_from_audio
+from elgar_phys.audio.f0 import PitchConfig
+from elgar_phys.audio.targets import targets_from_audio
+from elgar_phys.check.measure import CheckConfig, check_motion
+from elgar_phys.check.report import format_report
+from elgar_phys.motion.file import load_motion, save_motion
+from elgar_phys.physics.objective import ObjectiveConfig
+from elgar_phys.physics.refine import RefineConfig, joint_deviation_mm, refine_motion
 
 SPD = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "spd_cello01"
 

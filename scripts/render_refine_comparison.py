@@ -84,11 +84,11 @@ def pretty(cls: str) -> str:
 
 def load_input(path: Path | None, audio: Path | None):
     """(motion, targets, description). No path: the shipped model on the demo recording."""
-    from elgar_phys.motion import load_motion
-    from elgar_phys.targets import targets_for_motion, targets_from_audio
+    from elgar_phys.audio.targets import targets_for_motion, targets_from_audio
+    from elgar_phys.motion.file import load_motion
 
     if path is None:
-        from elgar_phys.generate import generate_detailed
+        from elgar_phys.pipeline.generate import generate_detailed
 
         motion = generate_detailed().motion
         what = "the shipped model's sample for the demo recording (seed 0)"
@@ -131,9 +131,9 @@ def deepest_fixed(before, after, tolerance_mm: float) -> tuple[str, int] | None:
 def frame_contacts(motion, report, frame: int) -> dict[str, Contact]:
     """Deepest part and contact point of every pair class in one frame (the check's queries on
     that frame alone; the chair, measured by MuJoCo, is placed at the pelvis)."""
-    from elgar_phys.cello import default_cello
-    from elgar_phys.check import motion_positions
-    from elgar_phys.kinematics import BodyModel
+    from elgar_phys.geometry.cello import default_cello
+    from elgar_phys.geometry.kinematics import BodyModel
+    from elgar_phys.motion.positions import motion_positions
     from elgar_phys.scene.primitives import pose_primitives, primitive_layout
     from elgar_phys.scene.queries import cello_sdfs, penetration_by_class
 
@@ -329,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from elgar_phys.gl import RenderingUnavailable, select_offscreen_backend
+    from elgar_phys.scene.offscreen import RenderingUnavailable, select_offscreen_backend
 
     if args.steps < 1:
         raise UsageError("--steps must be at least 1")
@@ -342,9 +342,9 @@ def run(args: argparse.Namespace) -> int:
         select_offscreen_backend()
     except RenderingUnavailable as err:
         raise UsageError(str(err)) from None
-    from elgar_phys.check import CheckConfig, check_motion
-    from elgar_phys.motion import MotionError, save_motion
-    from elgar_phys.refine import RefineConfig, refine_motion
+    from elgar_phys.check.measure import CheckConfig, check_motion
+    from elgar_phys.motion.file import MotionError, save_motion
+    from elgar_phys.physics.refine import RefineConfig, refine_motion
 
     try:
         motion, targets, what = load_input(args.motion, args.audio)
@@ -375,7 +375,7 @@ def run(args: argparse.Namespace) -> int:
 def render_comparison(motion, refined, before, after, picked: tuple[str, int], steps: int,
                       tol: float, out: Path, view: ViewConfig | None = None) -> Path:
     """Print the figures of the picked (class, frame) and write the side-by-side PNG."""
-    from elgar_phys.cello import default_cello
+    from elgar_phys.geometry.cello import default_cello
 
     view = view or ViewConfig()
     cls, frame = picked

@@ -20,7 +20,7 @@ def set_losses(model_dir: Path, data: Path, split: str, windows: int, device: st
                seed: int = 0) -> tuple[int, dict[str, float]]:
     import torch
 
-    from elgar_phys import train as tr
+    from elgar_phys.model import train as tr
 
     s, config = tr.checkpoint_on_set(model_dir, data, device, seed=seed)
     splits = ("train", "val", "test") if split == "all" else (split,)

@@ -20,7 +20,7 @@ import torch
 
 def window_metrics(model_dir: Path, data: Path, steps: int, device: str = "cpu"
                    ) -> tuple[int, dict[str, float]]:
-    from elgar_phys import train as tr
+    from elgar_phys.model import train as tr
 
     s, config = tr.checkpoint_on_set(model_dir, data, device, val_ddim_steps=steps)
     s.val_set = tr.all_windows(data, config.window, hop=config.window)

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from elgar_phys.kinematics import BodyModel, FKResult
-from elgar_phys.motion import Motion, load_motion
+from elgar_phys.geometry.kinematics import BodyModel, FKResult
+from elgar_phys.motion.file import Motion, load_motion
 
 REAL_SAMPLE_FRAMES = [0, 200, 400, 658]
 
@@ -45,8 +45,8 @@ def generated_motion() -> Motion:
     """The shipped model's motion for the demo recording (a few DDIM steps: the exporters care
     about what a generated file holds, not how well it plays); made once per test process."""
     if "demo" not in _GENERATED:
-        from elgar_phys.checkpoint import load_checkpoint
-        from elgar_phys.generate import (
+        from elgar_phys.model.checkpoint import load_checkpoint
+        from elgar_phys.pipeline.generate import (
             demo_audio_path,
             generate,
             input_features,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from elgar_phys.cello import default_cello
-from elgar_phys.kinematics import BodyModel
-from elgar_phys.motion import Motion
+from elgar_phys.geometry.cello import default_cello
+from elgar_phys.geometry.kinematics import BodyModel
+from elgar_phys.motion.file import Motion
 from elgar_phys.scene.primitives import pose_primitives, primitive_layout
 
 GEOM = default_cello()

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from elgar_phys import skeleton
-from elgar_phys.features import FeatureSpec
-from elgar_phys.motion import Motion, save_motion, to_model_vector
+from elgar_phys.audio.features import FeatureSpec
+from elgar_phys.geometry import skeleton
+from elgar_phys.motion.file import Motion, save_motion, to_model_vector
 from elgar_phys.synth.sound import write_wav
 
 

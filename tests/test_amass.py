@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elgar_phys.cli import demo_motion_path
-from elgar_phys.motion import Motion, MotionError, load_motion, save_motion
+from elgar_phys.motion.file import Motion, MotionError, demo_motion_path, load_motion, save_motion
 
 
 def _amass_arrays(t: int = 240, fps: float = 120.0) -> dict[str, np.ndarray]:

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from elgar_phys import audio
-from elgar_phys.audio import AudioError, PitchConfig, cents, estimate_f0, load_audio, pitch_track
+from elgar_phys.audio import decode
+from elgar_phys.audio import f0 as audio
+from elgar_phys.audio.decode import AudioError, load_audio
+from elgar_phys.audio.f0 import PitchConfig, cents, estimate_f0, pitch_track
 
 SR = 16000
 CREPE_TINY = PitchConfig(method="crepe", model="tiny")
@@ -94,7 +96,7 @@ def test_audio_sha256_is_of_file_bytes(tmp_path):
 
     path = write(tmp_path / "s.wav", harmonic(220.0, 0.2))
     with open(path, "rb") as fh:
-        assert audio.audio_sha256(path) == hashlib.sha256(fh.read()).hexdigest()
+        assert decode.audio_sha256(path) == hashlib.sha256(fh.read()).hexdigest()
 
 
 def test_cents():
@@ -242,7 +244,7 @@ def test_max_seconds_decodes_only_the_start(tmp_path):
 
 
 def test_stereo_is_mixed_block_by_block(tmp_path, monkeypatch):
-    monkeypatch.setattr(audio, "DECODE_BLOCK", 1000)  # many blocks, one partial at the end
+    monkeypatch.setattr(decode, "DECODE_BLOCK", 1000)  # many blocks, one partial at the end
     left = harmonic(220.0, 1.0)
     stereo = np.stack([left, -0.5 * left], axis=1)
     path = write(tmp_path / "s.wav", stereo, SR)
@@ -259,7 +261,7 @@ def test_ffmpeg_fallback_honours_max_seconds(tmp_path):
     subprocess.run(cmd, check=True)
     samples, _ = load_audio(dst, max_seconds=1.0)
     assert len(samples) == SR
-    assert audio.audio_duration_s(dst) == pytest.approx(3.0, abs=0.05)  # container header
+    assert decode.audio_duration_s(dst) == pytest.approx(3.0, abs=0.05)  # container header
 
 
 def test_max_seconds_must_be_positive(tmp_path):
@@ -271,15 +273,15 @@ def test_max_seconds_must_be_positive(tmp_path):
 
 def test_audio_duration_from_header(tmp_path):
     stereo = np.stack([harmonic(220.0, 1.5, 44100)] * 2, axis=1)
-    assert audio.audio_duration_s(write(tmp_path / "a.wav", stereo, 44100)) == 1.5
-    assert audio.audio_duration_s(write(tmp_path / "one.wav", np.zeros(1), 8000)) == 1 / 8000
-    assert audio.audio_duration_s(write(tmp_path / "f.flac", harmonic(220.0, 2.0))) == 2.0
+    assert decode.audio_duration_s(write(tmp_path / "a.wav", stereo, 44100)) == 1.5
+    assert decode.audio_duration_s(write(tmp_path / "one.wav", np.zeros(1), 8000)) == 1 / 8000
+    assert decode.audio_duration_s(write(tmp_path / "f.flac", harmonic(220.0, 2.0))) == 2.0
     with pytest.raises(AudioError, match="cannot decode"):
         bad = tmp_path / "bad.wav"
         bad.write_bytes(b"RIFF" + bytes(range(256)) * 8)
-        audio.audio_duration_s(bad)
+        decode.audio_duration_s(bad)
     with pytest.raises(AudioError, match="not found"):
-        audio.audio_duration_s(tmp_path / "missing.wav")
+        decode.audio_duration_s(tmp_path / "missing.wav")
 
 
 def test_audio_duration_counts_samples_without_a_header_duration(tmp_path, monkeypatch):
@@ -288,8 +290,8 @@ def test_audio_duration_counts_samples_without_a_header_duration(tmp_path, monke
     dst = tmp_path / "s.m4a"
     cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-i", src, "-c:a", "aac", str(dst)]
     subprocess.run(cmd, check=True)
-    monkeypatch.setattr(audio, "_ffmpeg_header_duration_s", lambda exe, path: None)
-    assert audio.audio_duration_s(dst) == pytest.approx(1.0, abs=0.05)
+    monkeypatch.setattr(decode, "_ffmpeg_header_duration_s", lambda exe, path: None)
+    assert decode.audio_duration_s(dst) == pytest.approx(1.0, abs=0.05)
 
 
 def test_undecodable_mp3_prints_nothing_itself(tmp_path, capfd):
@@ -298,7 +300,7 @@ def test_undecodable_mp3_prints_nothing_itself(tmp_path, capfd):
     with pytest.raises(AudioError, match="cannot decode"):
         load_audio(fake)
     with pytest.raises(AudioError, match="cannot decode"):
-        audio.audio_duration_s(fake)
+        decode.audio_duration_s(fake)
     assert capfd.readouterr().err == ""  # libmpg123's "Note: ..." lines are muted
 
 
@@ -316,8 +318,8 @@ def test_audio_sha256_streams_in_chunks(tmp_path, monkeypatch):
             sizes.append(size)
             return super().read(size)
 
-    monkeypatch.setattr(audio.Path, "open", lambda self, mode="r": Spy(self, mode.strip("b")))
-    assert audio.audio_sha256(path) == hashlib.sha256(data).hexdigest()
+    monkeypatch.setattr(decode.Path, "open", lambda self, mode="r": Spy(self, mode.strip("b")))
+    assert decode.audio_sha256(path) == hashlib.sha256(data).hexdigest()
     assert sizes and all(0 < s <= 1 << 20 for s in sizes)
 
 
@@ -328,7 +330,7 @@ def test_cache_key_includes_max_seconds(tmp_path, monkeypatch):
     full = pitch_track(path, PYIN, cache_dir=cache)
     assert (len(short), len(full)) == (30, 60)
     assert len(list(cache.glob("*.npz"))) == 2
-    assert short.audio_sha256 == full.audio_sha256 == audio.audio_sha256(path)
+    assert short.audio_sha256 == full.audio_sha256 == decode.audio_sha256(path)
 
     monkeypatch.setattr(audio, "estimate_f0", lambda *a, **k: pytest.fail("not cached"))
     again = pitch_track(path, PYIN, cache_dir=cache, max_seconds=1.0)
@@ -340,12 +342,12 @@ def test_cache_key_includes_max_seconds(tmp_path, monkeypatch):
 
 
 def test_targets_cover_exactly_the_motion_frames(tmp_path, monkeypatch):
-    from elgar_phys import targets as targets_mod
+    from elgar_phys.audio import targets as targets_mod
 
     monkeypatch.setenv("ELGAR_PHYS_CACHE", str(tmp_path / "cache"))
     path = write(tmp_path / "tone.wav", harmonic(220.0, 1.0))
     spans = []
-    real = audio.load_audio
+    real = decode.load_audio
     monkeypatch.setattr(audio, "load_audio",
                         lambda p, sr=SR, max_seconds=None: spans.append(max_seconds)
                         or real(p, sr, max_seconds))
@@ -357,11 +359,11 @@ def test_targets_cover_exactly_the_motion_frames(tmp_path, monkeypatch):
     assert long.num_frames == 100 and long.candidates.shape == (100, 4, 3)
     assert not long.voiced[50:].any() and np.all(long.f0_hz[50:] == 0)
     assert long.voiced[2:48].mean() > 0.9
-    assert long.audio_sha256 == audio.audio_sha256(path)
+    assert long.audio_sha256 == decode.audio_sha256(path)
 
 
 def test_overlap_warning_only_beyond_one_frame():
-    from elgar_phys.targets import overlap_warning, targets_from_f0
+    from elgar_phys.audio.targets import overlap_warning, targets_from_f0
 
     targets = targets_from_f0(np.zeros(60))
     assert overlap_warning("a.wav", "m.npz", targets, 30.0) is None  # no recording

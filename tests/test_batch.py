@@ -16,9 +16,9 @@ import pytest
 import torch
 from tiny_checkpoint import save_tiny_checkpoint
 
+from elgar_phys.audio.features import FeatureSpec, num_feature_frames
 from elgar_phys.cli import main
-from elgar_phys.features import FeatureSpec, num_feature_frames
-from elgar_phys.motion import load_motion
+from elgar_phys.motion.file import load_motion
 from elgar_phys.synth.sound import write_wav
 
 torch.set_num_threads(1)
@@ -56,8 +56,8 @@ def _argv(source: Path, out: Path, checkpoint: Path, *extra: str) -> list[str]:
 
 def test_a_folder_with_an_unreadable_file_reports_every_file_and_resumes(checkpoint, tmp_path,
                                                                          capsys, monkeypatch):
-    from elgar_phys import checkpoint as checkpoints
-    from elgar_phys.audio import crepe_model
+    from elgar_phys.audio.f0 import crepe_model
+    from elgar_phys.model import checkpoint as checkpoints
 
     src = tmp_path / "in"
     good = _recordings(src)

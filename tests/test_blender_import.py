@@ -8,11 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys.cli import demo_motion_path
 from elgar_phys.export import ExportOptions, write_export
-from elgar_phys.kinematics import BodyModel
-from elgar_phys.motion import load_motion
-from elgar_phys.skeleton import JOINT_INDEX
+from elgar_phys.geometry.kinematics import BodyModel
+from elgar_phys.geometry.skeleton import JOINT_INDEX
+from elgar_phys.motion.file import demo_motion_path, load_motion
 
 
 def test_blender_imports_the_armature(tmp_path):

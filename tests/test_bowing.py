@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elgar_phys.bow import BowGeometry
-from elgar_phys.cello import cents, default_cello
+from elgar_phys.geometry.bow import BowGeometry
+from elgar_phys.geometry.cello import cents, default_cello
 from elgar_phys.synth.bowing import DOWN, UP, BowingConfig
 from elgar_phys.synth.fingering import midi_to_hz
 from elgar_phys.synth.performer import hand_place

@@ -13,7 +13,7 @@ import pytest
 from project_scripts import SCRIPTS, load_script
 from test_batch import _recordings, checkpoint  # noqa: F401 (the tiny model fixture)
 
-from elgar_phys.motion import load_motion
+from elgar_phys.motion.file import load_motion
 
 
 def test_shares_are_disjoint_and_cover_the_catalogue():

@@ -8,15 +8,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from elgar_phys.cello import (
+from elgar_phys.geometry.cello import (
     N_STRINGS,
     STRING_NAMES,
     CelloGeometry,
-    body_convex_parts,
-    cello_meshes,
     cents,
     default_cello,
 )
+from elgar_phys.geometry.cello_mesh import body_convex_parts, cello_meshes
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
 MM = 1e-3

@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from elgar_phys.cello import default_cello
-from elgar_phys.check import CheckConfig, PerformancePositions, Thresholds, position_metrics
-from elgar_phys.targets import targets_from_f0
+from elgar_phys.audio.targets import targets_from_f0
+from elgar_phys.check.measure import CheckConfig, Thresholds, position_metrics
+from elgar_phys.geometry.cello import default_cello
+from elgar_phys.motion.positions import PerformancePositions
 
 G = default_cello()
 D, A = 2, 3

@@ -18,7 +18,7 @@ import pytest
 import soundfile as sf
 
 from elgar_phys import cli
-from elgar_phys.motion import Motion, save_motion
+from elgar_phys.motion.file import Motion, save_motion
 
 FPS = 30.0
 FRAMES = 60  # a 2.0 s motion
@@ -241,7 +241,8 @@ def test_folder_of_motions_checks_in_parallel(tmp_path, capsys):
     import json
     import shutil
 
-    from elgar_phys.cli import demo_motion_path, main
+    from elgar_phys.cli import main
+    from elgar_phys.motion.file import demo_motion_path
 
     folder = tmp_path / "many"
     folder.mkdir()

@@ -11,13 +11,14 @@ import torch
 import trimesh
 from planted_faults import copy_motion, plant_bow_on_the_g_string, pose_motion
 
-from elgar_phys import skeleton
-from elgar_phys.cello import cello_meshes, default_cello
-from elgar_phys.check import check_motion
-from elgar_phys.motion import Motion
-from elgar_phys.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from elgar_phys.audio.targets import targets_for_motion, targets_from_f0
+from elgar_phys.check.measure import check_motion
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.cello import default_cello
+from elgar_phys.geometry.cello_mesh import cello_meshes
+from elgar_phys.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from elgar_phys.motion.file import Motion
 from elgar_phys.scene.queries import CAPSULE_SAMPLES, NECK_PARTS
-from elgar_phys.targets import targets_for_motion, targets_from_f0
 
 D, A = 2, 3
 GEOM = default_cello()
@@ -28,8 +29,7 @@ ALL = trimesh.util.concatenate(list(MESHES.values()))
 
 @pytest.fixture(scope="module")
 def clean() -> Motion:
-    from elgar_phys.cli import demo_motion_path
-    from elgar_phys.motion import load_motion
+    from elgar_phys.motion.file import demo_motion_path, load_motion
 
     return load_motion(demo_motion_path())
 
@@ -53,7 +53,7 @@ def test_clean_motion_passes(clean):
 
 def test_threads_do_not_change_the_report(clean):
     """Split queries and the replay beside them give the very report of one thread."""
-    from elgar_phys.check import CheckConfig
+    from elgar_phys.check.measure import CheckConfig
 
     # sinks: feet, chair, legs in the cello
     m = copy_motion(clean, trans=clean.trans - [0.0, 0.0, 0.05])
@@ -66,7 +66,7 @@ def test_threads_do_not_change_the_report(clean):
 
 def test_blocks_do_not_change_the_report(clean):
     """A long recording is checked block by block; the blocks' seams leave no trace."""
-    from elgar_phys.check import CheckConfig
+    from elgar_phys.check.measure import CheckConfig
 
     m = copy_motion(clean, trans=clean.trans - [0.0, 0.0, 0.05])
     targets = targets_for_motion(m)
@@ -132,7 +132,7 @@ def test_bow_through_the_cello_body(clean):
     bow_dir = clean.bow_dir.copy()
     segs = [(layout.bow_start[i], layout.bow_end[i], layout.bow_radius[i])
             for i in range(len(layout.bow_names))]
-    from elgar_phys.bow import bow_frame
+    from elgar_phys.geometry.bow import bow_frame
 
     def depth(d, frog) -> float:
         R = bow_frame(d, GEOM.bow_stick_side)

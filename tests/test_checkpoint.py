@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys import checkpoint as ckpt
-from elgar_phys.features import FeatureSpec
+from elgar_phys.audio.features import FeatureSpec
+from elgar_phys.model import checkpoint as ckpt
 from elgar_phys.model.denoiser import Denoiser, DenoiserConfig
 from elgar_phys.model.diffusion import DiffusionConfig
 from elgar_phys.model.normalizer import Normalizer

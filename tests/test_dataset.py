@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys.dataset import DatasetError, WindowDataset, load_stats, window_starts
-from elgar_phys.features import FeatureSpec
-from elgar_phys.motion import load_motion, to_model_vector
+from elgar_phys.audio.features import FeatureSpec
+from elgar_phys.model.windows import DatasetError, WindowDataset, load_stats, window_starts
+from elgar_phys.motion.file import load_motion, to_model_vector
 from elgar_phys.synth.dataset import BuildConfig, build_dataset, split_of
 from elgar_phys.synth.performer import PerformerConfig
 

@@ -11,8 +11,8 @@ import torch.multiprocessing as mp
 from safetensors.torch import load_file, save_file
 from synthetic_dataset import make_dataset
 
-from elgar_phys import checkpoint as ckpt
-from elgar_phys.train import TrainConfig, train
+from elgar_phys.model import checkpoint as ckpt
+from elgar_phys.model.train import TrainConfig, train
 
 STEPS = 4
 

@@ -7,8 +7,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from elgar_phys.bow import BowGeometry, bow_segments
-from elgar_phys.cello import default_cello
+from elgar_phys.geometry.bow import BowGeometry, bow_segments
+from elgar_phys.geometry.cello import default_cello
 from elgar_phys.scene.pose import ScenePoser, scene_model
 from elgar_phys.scene.queries import capsule_depth, cello_sdfs
 
@@ -39,8 +39,8 @@ def _place_bow(scene, frog: np.ndarray, direction: np.ndarray) -> mujoco.MjData:
     """Bow frog at `frog`, hair along `direction` (stick toward the cello's stick side)."""
     import torch
 
-    from elgar_phys.bow import bow_frame
-    from elgar_phys.rotations import matrix_to_quaternion
+    from elgar_phys.geometry.bow import bow_frame
+    from elgar_phys.geometry.rotations import matrix_to_quaternion
 
     model, poser = scene
     qpos = model.qpos0.copy()

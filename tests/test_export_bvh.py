@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 from export_motions import REAL_SAMPLE_FRAMES, project_fk, random_motion, real_sample
 
-from elgar_phys import skeleton
-from elgar_phys.cli import demo_motion_path
 from elgar_phys.export import ExportOptions, write_export
-from elgar_phys.motion import Motion, load_motion
+from elgar_phys.geometry import skeleton
+from elgar_phys.motion.file import Motion, demo_motion_path, load_motion
 
 bvh = pytest.importorskip("bvh")
 

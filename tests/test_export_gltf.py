@@ -12,12 +12,15 @@ import torch
 
 pygltflib = pytest.importorskip("pygltflib")
 
-from elgar_phys import skeleton  # noqa: E402
-from elgar_phys.bow import BowGeometry  # noqa: E402
-from elgar_phys.cli import demo_motion_path  # noqa: E402
 from elgar_phys.export import ExportError, ExportOptions, write_export  # noqa: E402
-from elgar_phys.kinematics import BodyModel  # noqa: E402
-from elgar_phys.motion import Motion, load_motion  # noqa: E402
+from elgar_phys.geometry import skeleton  # noqa: E402
+from elgar_phys.geometry.bow import BowGeometry  # noqa: E402
+from elgar_phys.geometry.kinematics import BodyModel  # noqa: E402
+from elgar_phys.motion.file import (  # noqa: E402
+    Motion,
+    demo_motion_path,  # noqa: E402
+    load_motion,
+)
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "spd_cello01"
 # glTF (+Y up) back to the project's world (+Z up): the inverse of (x, y, z) -> (x, z, -y).

@@ -14,9 +14,8 @@ import numpy as np
 import pytest
 from headless_chromium import Chromium, chromium_path
 
-from elgar_phys.cli import demo_motion_path
 from elgar_phys.export import ExportError, ExportOptions, write_export
-from elgar_phys.motion import Motion, load_motion
+from elgar_phys.motion.file import Motion, demo_motion_path, load_motion
 
 pytest.importorskip("pygltflib")
 html = pytest.importorskip("elgar_phys.export.html")
@@ -126,7 +125,7 @@ def test_page_camera_is_the_projects_framing(page, browser):
     """The page's own fit (over the hull of the points) puts the camera where
     `framing.fit_view` does for the page's aspect, over every point."""
     from elgar_phys.export.posing import Z_UP_TO_Y_UP
-    from elgar_phys.framing import FramingConfig, fit_view, framing_points, view_axes
+    from elgar_phys.scene.camera import FramingConfig, fit_view, framing_points, view_axes
 
     browser.open(page.as_uri())
     browser.wait_for("document.body.dataset.ready === '1'")

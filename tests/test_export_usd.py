@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 from export_motions import REAL_SAMPLE_FRAMES, project_fk, random_motion, real_sample
 
-from elgar_phys import skeleton
-from elgar_phys.cli import demo_motion_path
 from elgar_phys.export import ExportOptions, write_export
-from elgar_phys.motion import Motion, load_motion
+from elgar_phys.geometry import skeleton
+from elgar_phys.motion.file import Motion, demo_motion_path, load_motion
 
 pxr = pytest.importorskip("pxr")
 from pxr import Usd, UsdGeom, UsdMedia, UsdSkel  # noqa: E402
@@ -79,7 +78,7 @@ def test_real_sample_round_trip(tmp_path, spd_dir):
 
 
 def test_cello_meshes_and_audio(tmp_path):
-    from elgar_phys.cello import cello_meshes
+    from elgar_phys.geometry.cello_mesh import cello_meshes
 
     motion = random_motion(t=3)
     sub = tmp_path / "out"

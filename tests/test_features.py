@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys.cello import default_cello
-from elgar_phys.features import (
+from elgar_phys.audio.features import (
     PITCH_REF_HZ,
     FeatureError,
     FeatureSpec,
@@ -21,6 +20,7 @@ from elgar_phys.features import (
     mel_to_hz,
     polarity_columns,
 )
+from elgar_phys.geometry.cello import default_cello
 
 torch.set_num_threads(1)
 SR = 16000

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elgar_phys.cello import cents, default_cello
+from elgar_phys.geometry.cello import cents, default_cello
 from elgar_phys.synth.fingering import (
     FingeredNote,
     midi_to_hz,

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from test_viewer import backend  # noqa: F401 (the offscreen GL fixture)
 
-from elgar_phys.cello import KP_END_PIN, KP_SCROLL_TOP, default_cello
-from elgar_phys.framing import FramingConfig, fit_view, framing_points, view_axes
-from elgar_phys.generate import package_data
-from elgar_phys.motion import load_motion
-from elgar_phys.skeleton import JOINT_INDEX
+from elgar_phys.geometry.cello import KP_END_PIN, KP_SCROLL_TOP, default_cello
+from elgar_phys.geometry.skeleton import JOINT_INDEX
+from elgar_phys.motion.file import load_motion
+from elgar_phys.pipeline.generate import package_data
+from elgar_phys.scene.camera import FramingConfig, fit_view, framing_points, view_axes
 
 W, H = 320, 180
 
@@ -62,7 +62,7 @@ def _project(gl_camera, points: np.ndarray) -> np.ndarray:
 
 
 def _landmarks(motion, frame: int) -> dict[str, np.ndarray]:
-    from elgar_phys.check import motion_positions
+    from elgar_phys.motion.positions import motion_positions
 
     joints = motion_positions(motion.slice(frame, frame + 1))[1].joints.numpy()[0]
     keypoints = default_cello().keypoints
@@ -77,7 +77,7 @@ def _landmarks(motion, frame: int) -> dict[str, np.ndarray]:
 def test_front_render_shows_head_both_wrists_scroll_and_end_pin(moved):
     import mujoco
 
-    from elgar_phys.viewer import RenderConfig, _posed_frames, camera_for
+    from elgar_phys.render.viewer import RenderConfig, _posed_frames, camera_for
 
     motion = _moved(_demo()) if moved else _demo()
     frame = motion.num_frames // 2
@@ -120,8 +120,8 @@ def test_the_viewer_opens_on_the_framing_view(monkeypatch):
     import mujoco
     import mujoco.viewer
 
-    from elgar_phys import viewer
-    from elgar_phys.framing import framing_view
+    from elgar_phys.render import viewer
+    from elgar_phys.scene.camera import framing_view
 
     seen = {}
 

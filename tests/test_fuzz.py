@@ -62,7 +62,7 @@ POISON = {
 
 def test_every_command_on_a_valid_input_first(tmp_path):
     """Imports, the model and the kernels loaded: the footprint the fuzzing is measured from."""
-    from elgar_phys.generate import demo_audio_path
+    from elgar_phys.pipeline.generate import demo_audio_path
 
     motion = tmp_path / "m.npz"
     motion.write_bytes(_npz_bytes(GOOD))

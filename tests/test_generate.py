@@ -7,11 +7,11 @@ import pytest
 import torch
 from tiny_checkpoint import save_tiny_checkpoint
 
-from elgar_phys import generate as gen
-from elgar_phys.checkpoint import CheckpointError
+from elgar_phys.audio.features import FeatureSpec, contact_columns, pitch_columns
 from elgar_phys.cli import main
-from elgar_phys.features import FeatureSpec, contact_columns, pitch_columns
-from elgar_phys.motion import load_motion
+from elgar_phys.model.checkpoint import CheckpointError
+from elgar_phys.motion.file import load_motion
+from elgar_phys.pipeline import generate as gen
 from elgar_phys.synth.sound import write_wav
 
 torch.set_num_threads(1)
@@ -128,7 +128,7 @@ def test_precision_setting_resolves_and_rejects_unknown_names() -> None:
     import torch
 
     from elgar_phys.errors import UsageError
-    from elgar_phys.generate import GenerateConfig, native_bfloat16
+    from elgar_phys.pipeline.generate import GenerateConfig, native_bfloat16
 
     assert GenerateConfig(precision="float32").compute_dtype() == torch.float32
     assert GenerateConfig(precision="bfloat16").compute_dtype() == torch.bfloat16
@@ -144,7 +144,7 @@ def test_demo_generation_writes_the_plain_and_the_refined_sample(tmp_path, capsy
     not."""
     import json
 
-    from elgar_phys.cli import _demo_generation
+    from elgar_phys.cli.demo import _demo_generation
 
     if not (gen.default_model_dir() / "config.json").is_file():
         pytest.skip("no shipped model")

@@ -11,24 +11,24 @@ import pytest
 import torch
 from tiny_checkpoint import save_tiny_checkpoint
 
-from elgar_phys import generate as gen
-from elgar_phys.checkpoint import load_checkpoint
+from elgar_phys.audio.features import FeatureSpec, contact_columns, pitch_columns
+from elgar_phys.audio.targets import targets_from_f0
 from elgar_phys.cli import main
 from elgar_phys.errors import UsageError
-from elgar_phys.features import FeatureSpec, contact_columns, pitch_columns
-from elgar_phys.guidance import (
+from elgar_phys.model.checkpoint import load_checkpoint
+from elgar_phys.model.denoiser import Denoiser, DenoiserConfig
+from elgar_phys.model.diffusion import Diffusion
+from elgar_phys.model.longform import sample_long
+from elgar_phys.model.normalizer import Normalizer
+from elgar_phys.motion.file import load_motion, to_model_vector
+from elgar_phys.physics.guidance import (
     GuidanceConfig,
     SamplingGuidance,
     default_guidance_objective,
     targets_window,
 )
-from elgar_phys.model.denoiser import Denoiser, DenoiserConfig
-from elgar_phys.model.diffusion import Diffusion
-from elgar_phys.model.longform import sample_long
-from elgar_phys.model.normalizer import Normalizer
-from elgar_phys.motion import load_motion, to_model_vector
-from elgar_phys.objective import PhysicsObjective
-from elgar_phys.targets import targets_from_f0
+from elgar_phys.physics.objective import PhysicsObjective
+from elgar_phys.pipeline import generate as gen
 
 torch.set_num_threads(1)
 SPEC = FeatureSpec()

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from elgar_phys import atomic
-from elgar_phys.cli import demo_motion_path, main
-from elgar_phys.motion import MotionError, load_motion, save_motion
+from elgar_phys.cli import main
+from elgar_phys.core import atomic
+from elgar_phys.motion.file import MotionError, demo_motion_path, load_motion, save_motion
 
 os.environ.setdefault("WARP_CACHE_PATH", str(Path(__file__).resolve().parents[1] / ".cache"
                                              / "warp"))
@@ -291,7 +291,7 @@ _original_check_one = None
 def test_a_worker_that_crashes_leaves_the_other_reports(tmp_path, good, monkeypatch):
     """A native fault in one worker breaks the pool; the others are rerun and reported."""
     global _original_check_one
-    from elgar_phys import cli
+    from elgar_phys.cli import check as cli
 
     _original_check_one = cli._check_one
     monkeypatch.setattr(cli, "_check_one", _crash_on_far)
@@ -343,7 +343,7 @@ def test_folder_as_motion(tmp_path):
 def tiny_checkpoint(tmp_path_factory):
     from tiny_checkpoint import save_tiny_checkpoint
 
-    from elgar_phys.features import FeatureSpec
+    from elgar_phys.audio.features import FeatureSpec
 
     spec = FeatureSpec()
     root = tmp_path_factory.mktemp("ckpt")
@@ -416,7 +416,7 @@ def test_valid_tiny_checkpoint_generates(tmp_path, tiny_checkpoint):
 # --- render and output paths ------------------------------------------------------------------
 
 def _gl_available() -> bool:
-    from elgar_phys.gl import RenderingUnavailable, select_offscreen_backend
+    from elgar_phys.scene.offscreen import RenderingUnavailable, select_offscreen_backend
 
     try:
         select_offscreen_backend()
@@ -478,7 +478,7 @@ def test_refine_of_1e30_rad(tmp_path):
 # --- caches -----------------------------------------------------------------------------------
 
 def test_truncated_f0_cache_is_a_miss(tmp_path):
-    from elgar_phys.audio import PitchConfig, pitch_track
+    from elgar_phys.audio.f0 import PitchConfig, pitch_track
 
     audio = _wav(tmp_path / "a.wav", 0.3 * np.sin(2 * np.pi * 220 * np.arange(8000) / 16000))
     cache = tmp_path / "cache"
@@ -593,7 +593,7 @@ def test_render_png_goes_through_the_atomic_helper(tmp_path, good, monkeypatch):
 
 
 def test_training_log_and_config_are_written_atomically(tmp_path, monkeypatch):
-    from elgar_phys import train
+    from elgar_phys.model import train
 
     written = []
     real = atomic.write_text
@@ -653,7 +653,7 @@ def test_a_recording_of_a_second_or_less_warns(tmp_path):
 def test_the_ffmpeg_fallback_reads_local_files_only(tmp_path, monkeypatch, name):
     """A file name that looks like a protocol or an option reaches ffmpeg as `file:` + its
     absolute path, behind a whitelist of the file protocol."""
-    from elgar_phys import audio
+    from elgar_phys.audio import decode
 
     path = tmp_path / name
     path.write_bytes(b"\x00" * 64)
@@ -663,10 +663,10 @@ def test_the_ffmpeg_fallback_reads_local_files_only(tmp_path, monkeypatch, name)
         seen.append(list(cmd))
         return subprocess.CompletedProcess(cmd, 1, b"", b"Invalid data found")
 
-    monkeypatch.setattr(audio.subprocess, "run", fake_run)
-    monkeypatch.setattr(audio, "_ffmpeg_exe", lambda path, reason: "ffmpeg")
-    with pytest.raises(audio.AudioError):
-        audio._read_ffmpeg(path, 16000, None, "not a sound file")
+    monkeypatch.setattr(decode.subprocess, "run", fake_run)
+    monkeypatch.setattr(decode, "_ffmpeg_exe", lambda path, reason: "ffmpeg")
+    with pytest.raises(decode.AudioError):
+        decode._read_ffmpeg(path, 16000, None, "not a sound file")
     cmd = seen[0]
     i = cmd.index("-i")
     assert cmd[i + 1] == f"file:{path.resolve()}"

@@ -359,7 +359,7 @@ def test_torch_float32_and_no_grad(sdf: MeshSDF) -> None:
 def test_check_accuracy_setting_matches_brute_force() -> None:
     """The check's SDF settings (bounded reach, winding accuracy) on the concave test mesh and
     on near-surface points of every cello part."""
-    from elgar_phys.cello import cello_meshes
+    from elgar_phys.geometry.cello_mesh import cello_meshes
     from elgar_phys.scene.queries import SDF_REACH_M, WINDING_ACCURACY
 
     rng = np.random.default_rng(7)
@@ -396,7 +396,7 @@ def test_capsule_clearance_equals_full_sampling_where_it_matters(
 
 def test_cello_parts_are_thinner_than_the_sdf_reach() -> None:
     """Interior points must lie within the bounded query radius, or their sign is lost."""
-    from elgar_phys.cello import cello_meshes
+    from elgar_phys.geometry.cello_mesh import cello_meshes
     from elgar_phys.scene.queries import SDF_REACH_M
 
     rng = np.random.default_rng(9)

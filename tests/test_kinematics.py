@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys import skeleton
-from elgar_phys.kinematics import BodyModel
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.kinematics import BodyModel
 
 
 def _random_pose(t: int, seed: int = 0, scale: float = 0.4) -> tuple[torch.Tensor, torch.Tensor]:
@@ -100,7 +100,7 @@ def test_smplx_model_option_uses_the_packages_joints(monkeypatch, tmp_path):
 def test_level_by_level_fk_equals_joint_by_joint(dtype):
     body = BodyModel.from_betas(dtype=dtype)
     aa, trans = _random_pose(16, seed=5)
-    from elgar_phys.rotations import axis_angle_to_matrix
+    from elgar_phys.geometry.rotations import axis_angle_to_matrix
 
     rot = axis_angle_to_matrix(aa).to(dtype).requires_grad_(True)
     fk = body(rot, trans.to(dtype))

@@ -12,8 +12,8 @@ import torch
 from test_generate import SPEC, _features
 from tiny_checkpoint import save_tiny_checkpoint
 
-from elgar_phys import log
 from elgar_phys.cli import main
+from elgar_phys.core import log
 
 torch.set_num_threads(1)
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys import skeleton
-from elgar_phys.metrics import point_segment_distance, segment_segment_distance
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.distance import point_segment_distance, segment_segment_distance
 from elgar_phys.model.losses import (
     TERMS,
     LossWeights,
@@ -19,7 +19,7 @@ from elgar_phys.model.losses import (
     segment_segment_sq_distance,
 )
 from elgar_phys.model.normalizer import Normalizer
-from elgar_phys.motion import load_motion, to_model_vector
+from elgar_phys.motion.file import load_motion, to_model_vector
 
 torch.set_num_threads(1)
 DEMO = "elgar_phys/data/demo_scale.npz"

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elgar_phys import metrics as m
+from elgar_phys.check import metrics as m
+from elgar_phys.core import pitch
+from elgar_phys.geometry import distance
 
 # A toy fingerboard: four parallel strings along z, 15 mm apart in x, lying in the plane y = 0.
 STRING_X = np.array([-0.0225, -0.0075, 0.0075, 0.0225])
@@ -38,29 +40,29 @@ def sinusoid_changes(shift: int, T: int = 100, period: int = 20) -> m.BowChanges
 def test_point_segment_distance_known_and_degenerate():
     a, b = np.zeros(3), np.array([1.0, 0.0, 0.0])
     p = np.array([[0.5, 0.3, 0.4], [-1.0, 0.0, 0.0], [2.0, 0.0, 1.0]])
-    np.testing.assert_allclose(m.point_segment_distance(p, a, b), [0.5, 1.0, np.sqrt(2.0)])
-    np.testing.assert_allclose(m.point_segment_distance(p[0], a, a), np.linalg.norm(p[0]))
+    np.testing.assert_allclose(distance.point_segment_distance(p, a, b), [0.5, 1.0, np.sqrt(2.0)])
+    np.testing.assert_allclose(distance.point_segment_distance(p[0], a, a), np.linalg.norm(p[0]))
 
 
 def test_segment_segment_distance_special_cases():
     x0, x1 = np.array([-1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
     # Crossing 3 mm apart.
-    d = m.segment_segment_distance(x0, x1, np.array([0.2, -1.0, 0.003]),
+    d = distance.segment_segment_distance(x0, x1, np.array([0.2, -1.0, 0.003]),
                                    np.array([0.2, 1.0, 0.003]))
     assert d == pytest.approx(0.003)
     # Parallel and overlapping, parallel and collinear with a gap.
     off = np.array([0.0, 0.0, 0.02])
-    assert m.segment_segment_distance(x0, x1, x0 + off + 0.5, x1 + off) == pytest.approx(0.02)
-    assert m.segment_segment_distance(x0, x1, x1 + [0.5, 0, 0], x1 + [2.0, 0, 0]) == \
+    assert distance.segment_segment_distance(x0, x1, x0 + off + 0.5, x1 + off) == pytest.approx(0.02)
+    assert distance.segment_segment_distance(x0, x1, x1 + [0.5, 0, 0], x1 + [2.0, 0, 0]) == \
         pytest.approx(0.5)
     # Closest points beyond an end: T shape whose stem stops short of the bar.
-    assert m.segment_segment_distance(x0, x1, np.array([0.0, 0.1, 0.0]),
+    assert distance.segment_segment_distance(x0, x1, np.array([0.0, 0.1, 0.0]),
                                       np.array([0.0, 1.0, 0.0])) == pytest.approx(0.1)
     # Point against segment, point against point.
     p = np.array([0.3, 0.4, 0.0])
-    assert m.segment_segment_distance(p, p, x0, x1) == pytest.approx(0.4)
-    assert m.segment_segment_distance(x0, x1, p, p) == pytest.approx(0.4)
-    assert m.segment_segment_distance(p, p, x1, x1) == pytest.approx(np.linalg.norm(p - x1))
+    assert distance.segment_segment_distance(p, p, x0, x1) == pytest.approx(0.4)
+    assert distance.segment_segment_distance(x0, x1, p, p) == pytest.approx(0.4)
+    assert distance.segment_segment_distance(p, p, x1, x1) == pytest.approx(np.linalg.norm(p - x1))
 
 
 def test_segment_segment_distance_matches_brute_force():
@@ -68,7 +70,7 @@ def test_segment_segment_distance_matches_brute_force():
     pts = rng.normal(size=(120, 4, 3))
     pts[:20, 1] = pts[:20, 0] + 1e-9  # nearly degenerate first segments
     pts[20:40, 3] = pts[20:40, 2] + 2.0 * (pts[20:40, 1] - pts[20:40, 0])  # parallel pairs
-    exact = m.segment_segment_distance(pts[:, 0], pts[:, 1], pts[:, 2], pts[:, 3])
+    exact = distance.segment_segment_distance(pts[:, 0], pts[:, 1], pts[:, 2], pts[:, 3])
     s = np.linspace(0.0, 1.0, 161)
     a = pts[:, None, 0] + s[None, :, None] * (pts[:, None, 1] - pts[:, None, 0])
     b = pts[:, None, 2] + s[None, :, None] * (pts[:, None, 3] - pts[:, None, 2])
@@ -252,10 +254,10 @@ def test_jerk_of_cubic():
 # ------------------------------------------------------------------------------ pitch
 
 def test_cents():
-    np.testing.assert_allclose(m.cents(np.array([440.0, 233.08]), np.array([220.0, 220.0])),
+    np.testing.assert_allclose(pitch.cents(np.array([440.0, 233.08]), np.array([220.0, 220.0])),
                                [1200.0, 1200 * np.log2(233.08 / 220)])
-    assert np.isnan(m.cents(np.nan, 220.0))
-    assert np.isnan(m.cents(0.0, 220.0))
+    assert np.isnan(pitch.cents(np.nan, 220.0))
+    assert np.isnan(pitch.cents(0.0, 220.0))
 
 
 def test_implied_pitch_semitone_on_a_string():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from elgar_phys.features import FeatureSpec
+from elgar_phys.audio.features import FeatureSpec
 from elgar_phys.model.denoiser import Denoiser, DenoiserConfig, count_parameters
 from elgar_phys.model.normalizer import Normalizer
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys.motion import (
+from elgar_phys.motion.file import (
     MODEL_DIM,
     Motion,
     MotionError,
@@ -157,7 +157,7 @@ def test_every_frame_rate_key_of_amass_files_is_read(tmp_path, key):
 
 
 def test_frame_rate_keys_that_disagree_are_refused_and_both_are_written(tmp_path):
-    from elgar_phys.motion import MotionError
+    from elgar_phys.motion.file import MotionError
 
     arrays = {"poses": np.zeros((4, 165), np.float32), "trans": np.zeros((4, 3)),
               "mocap_frame_rate": np.asarray(120.0), "mocap_framerate": np.asarray(60.0)}

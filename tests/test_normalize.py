@@ -9,20 +9,23 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys import metrics, skeleton
-from elgar_phys.cello import default_cello
-from elgar_phys.check import motion_positions, position_metrics
-from elgar_phys.cli import demo_motion_path, main
-from elgar_phys.errors import UsageError
-from elgar_phys.motion import load_motion
-from elgar_phys.normalize import (
+from elgar_phys.audio.targets import targets_for_motion
+from elgar_phys.capture.normalize import (
     NormalizeConfig,
     hand_correspondence,
     load_capture,
     normalize_capture,
     string_relative_transfer,
 )
-from elgar_phys.targets import targets_for_motion
+from elgar_phys.check import metrics
+from elgar_phys.check.measure import position_metrics
+from elgar_phys.cli import main
+from elgar_phys.core import pitch
+from elgar_phys.errors import UsageError
+from elgar_phys.geometry import distance, skeleton
+from elgar_phys.geometry.cello import default_cello
+from elgar_phys.motion.file import demo_motion_path, load_motion
+from elgar_phys.motion.positions import motion_positions
 
 GEOM = default_cello()
 COCO_BODY = {"left_shoulder": 5, "right_shoulder": 6, "left_elbow": 7, "right_elbow": 8,
@@ -107,7 +110,7 @@ def test_string_relative_transfer_keeps_fraction_and_offset():
     want = GEOM.stop_point(s, u) + offset
     assert np.linalg.norm(out - want) < 2e-4
     pitch = GEOM.implied_pitch(s, out)
-    assert abs(metrics.cents(pitch, GEOM.open_pitch_hz[s] / u)) < 3.0
+    assert abs(pitch.cents(pitch, GEOM.open_pitch_hz[s] / u)) < 3.0
     # Identical strings: nothing moves.
     same = np.stack([GEOM.nut, GEOM.bridge], 1)[None]
     pts = rng.normal(scale=0.05, size=(1, 7, 3)) + GEOM.string_origin
@@ -146,7 +149,7 @@ def test_cli_normalize_writes_a_motion_and_rejects_bad_input(tmp_path, demo, cap
                  "--iterations", "5", "5"]) == 0
     m = load_motion(out)
     assert m.audio_sha256 is not None and len(m.f0) == 8
-    assert abs(metrics.cents(np.median(m.f0[m.f0 > 0]), 220.0)) < 20
+    assert abs(pitch.cents(np.median(m.f0[m.f0 > 0]), 220.0)) < 20
     capsys.readouterr()
     np.save(tmp_path / "bad.npy", np.zeros((4, 155, 2)))
     assert main(["normalize", str(tmp_path / "bad.npy"), "-o", str(out)]) == 2
@@ -157,7 +160,7 @@ def test_cli_normalize_writes_a_motion_and_rejects_bad_input(tmp_path, demo, cap
 def test_real_capture_keeps_its_stops(spd_dir):
     """On the shared capture the normalised left fingertips imply the same notes as the
     capture's own (string-relative) fingertips."""
-    from elgar_phys.normalize import capture_targets
+    from elgar_phys.capture.normalize import capture_targets
 
     kp = np.load(spd_dir / "cello01_kp3d_mm.npy", allow_pickle=False)[200:260]
     cfg = replace(NormalizeConfig(), stage1_iterations=150, stage2_iterations=200)
@@ -168,7 +171,7 @@ def test_real_capture_keeps_its_stops(spd_dir):
     args = (GEOM.nut, GEOM.bridge, GEOM.open_pitch_hz)
     ours, _ = metrics.implied_pitch(tips, *args)
     theirs, _ = metrics.implied_pitch(raw, *args)
-    same = (np.isnan(ours) & np.isnan(theirs)) | (np.abs(metrics.cents(ours, theirs)) <= 50)
+    same = (np.isnan(ours) & np.isnan(theirs)) | (np.abs(pitch.cents(ours, theirs)) <= 50)
     assert same.mean() >= 0.9
     assert result.residual_mm["left fingertips"] < 2.0
 
@@ -202,8 +205,8 @@ def test_collisions_keep_a_sunken_hand_out_of_the_neck(demo):
 
 
 def test_bow_aims_through_the_captured_crossing_or_at_the_tip():
-    from elgar_phys.bow import BowGeometry
-    from elgar_phys.normalize import _bow_direction
+    from elgar_phys.capture.normalize import _bow_direction
+    from elgar_phys.geometry.bow import BowGeometry
 
     cfg, bow = NormalizeConfig(), BowGeometry()
     s = 2
@@ -214,7 +217,7 @@ def test_bow_aims_through_the_captured_crossing_or_at_the_tip():
     frog = cap_frog + np.array([0.0, 0.0, -0.02])  # the fitted hand's frog, 2 cm lower
     on = _bow_direction(frog[None], cap_frog[None], cap_tip[None], GEOM, bow, cfg)[0]
     hair = (frog, frog + bow.length * on)
-    d = metrics.segment_segment_distance(*hair, GEOM.nut[s], GEOM.bridge[s])
+    d = distance.segment_segment_distance(*hair, GEOM.nut[s], GEOM.bridge[s])
     # on the string, not through it nor 8 mm above it like the stick marker
     assert d == pytest.approx(GEOM.string_radius[s] + bow.hair_thickness / 2, abs=5e-4)
     lift = 0.06 * GEOM.axis_front  # the captured bow 6 cm off the strings: aim at its tip

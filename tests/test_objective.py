@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from elgar_phys.objective import NearPairs, hinge_sq_mm, segment_distance
+from elgar_phys.physics.objective import NearPairs, hinge_sq_mm, segment_distance
 
 
 def _capsules(n: int, p: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -54,10 +54,9 @@ def test_segments_shared_by_every_frame_and_a_new_shape_refreshes():
 
 
 def test_an_f0_blip_gets_no_finger_target_and_a_glide_does():
-    from elgar_phys.cli import demo_motion_path
-    from elgar_phys.motion import load_motion, to_model_vector
-    from elgar_phys.objective import PhysicsObjective
-    from elgar_phys.targets import targets_for_motion, targets_from_f0
+    from elgar_phys.audio.targets import targets_for_motion, targets_from_f0
+    from elgar_phys.motion.file import demo_motion_path, load_motion, to_model_vector
+    from elgar_phys.physics.objective import PhysicsObjective
 
     motion = load_motion(demo_motion_path())
     objective = PhysicsObjective.for_motion(motion)
@@ -88,7 +87,7 @@ def test_an_f0_blip_gets_no_finger_target_and_a_glide_does():
 
 
 def test_a_short_visit_to_another_string_goes_back_to_the_first():
-    from elgar_phys.objective import _string_excursions
+    from elgar_phys.physics.objective import _string_excursions
 
     A, D, G = 3, 2, 1
     chosen = np.array([A] * 5 + [D] * 4 + [A] * 5 + [D] * 12 + [A] * 3 + [G, D] + [A] * 3
@@ -108,7 +107,7 @@ def test_a_short_visit_to_another_string_goes_back_to_the_first():
 
 
 def test_a_held_note_keeps_one_string():
-    from elgar_phys.objective import _string_per_note
+    from elgar_phys.physics.objective import _string_per_note
 
     C, G = 0, 1
     keys = np.array([48] * 10 + [50] * 4 + [-1] * 2)  # a held note, the next, a rest
@@ -126,7 +125,7 @@ def test_requeried_tangent_planes_see_a_second_part():
     bridge) is seen as inside once the planes are re-queried; the stale plane calls it clear."""
     import trimesh
 
-    from elgar_phys.objective import SDFPairs
+    from elgar_phys.physics.objective import SDFPairs
     from elgar_phys.scene.kernels import MeshSDF
 
     low = trimesh.creation.box(extents=(0.1, 0.1, 0.02))  # top at z = 0.01

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from elgar_phys.cli import main
-from elgar_phys.generate import demo_audio_path
+from elgar_phys.pipeline.generate import demo_audio_path
 from elgar_phys.synth.sound import render_audio, write_wav
 
 

@@ -12,7 +12,7 @@ import torch
 
 from elgar_phys.model.losses import PENETRATION_TERMS, LossWeights, MotionLosses
 from elgar_phys.model.normalizer import Normalizer
-from elgar_phys.motion import load_motion, to_model_vector
+from elgar_phys.motion.file import load_motion, to_model_vector
 
 torch.set_num_threads(1)
 DEMO = Path(__file__).resolve().parents[1] / "elgar_phys/data/demo_scale.npz"

@@ -8,7 +8,7 @@ import pytest
 import soundfile
 
 from elgar_phys.cli import main
-from elgar_phys.motion import load_motion
+from elgar_phys.motion.file import load_motion
 from elgar_phys.synth.fingering import midi_to_hz
 
 PITCHES = (50, 52, 54, 55, 57)  # D3 E3 F#3 G3 A3 in eighths at 100 bpm: 1.5 s

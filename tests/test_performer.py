@@ -6,17 +6,19 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys import metrics, skeleton
-from elgar_phys.bow import BowGeometry, bow_plane
-from elgar_phys.cello import cello_meshes, default_cello
-from elgar_phys.kinematics import BodyModel
-from elgar_phys.motion import Motion
+from elgar_phys.check import metrics
+from elgar_phys.geometry import distance, skeleton
+from elgar_phys.geometry.bow import BowGeometry, bow_plane
+from elgar_phys.geometry.cello import default_cello
+from elgar_phys.geometry.cello_mesh import cello_meshes
+from elgar_phys.geometry.kinematics import BodyModel
+from elgar_phys.motion.file import Motion
 from elgar_phys.scene.kernels import MeshSDF
 from elgar_phys.synth.performer import (
     FINGER_NAMES,
     Note,
     PerformerConfig,
-    PlayingTargets,
+    PerformerTargets,
     passage_targets,
     perform,
     perform_batch,
@@ -83,12 +85,12 @@ def test_implied_pitch_matches_every_stopped_frame(played):
                                           g.open_pitch_hz)
     stopped = targets.stopped
     want = g.open_pitch_hz[targets.stop_string[stopped]] / targets.stop_fraction[stopped]
-    assert np.all(np.abs(metrics.cents(pitch[stopped], want)) <= 50.0)
+    assert np.all(np.abs(pitch.cents(pitch[stopped], want)) <= 50.0)
     np.testing.assert_array_equal(string[stopped], targets.stop_string[stopped])
     played_hz = metrics.played_pitch(fk.fingertips[:, :5].numpy(), targets.bow_string, g.nut,
                                      g.bridge, g.open_pitch_hz)
     f0 = g.open_pitch_hz[targets.bow_string] / np.where(stopped, targets.stop_fraction, 1.0)
-    assert np.all(np.abs(metrics.cents(played_hz, f0)) <= 50.0)
+    assert np.all(np.abs(pitch.cents(played_hz, f0)) <= 50.0)
 
 
 def test_higher_fingers_hover_well_clear_of_the_touch_band(played):
@@ -98,7 +100,7 @@ def test_higher_fingers_hover_well_clear_of_the_touch_band(played):
     targets, _, fk = played
     g, cfg = default_cello(), PerformerConfig()
     tips = fk.fingertips[:, LEFT_TIPS].numpy()
-    dist = metrics.point_segment_distance(tips[:, :, None], g.nut, g.bridge)  # (T, 4, 4)
+    dist = distance.point_segment_distance(tips[:, :, None], g.nut, g.bridge)  # (T, 4, 4)
     higher = np.arange(4)[None, :] >= targets.finger[:, None]  # finger k + 1 above the playing
     higher &= targets.stopped[:, None]
     assert higher.sum() >= 30
@@ -166,7 +168,7 @@ def test_bow_plane_tilts_away_from_the_neighbours():
         contact, direction, normal = bow_plane(g, s, 0.05)
         assert abs(direction @ g.string_direction[s]) < 1e-9
         assert abs(direction @ normal) < 1e-9
-        d = metrics.point_segment_distance(contact, g.bridge[s], g.nut[s])
+        d = distance.point_segment_distance(contact, g.bridge[s], g.nut[s])
         assert d == pytest.approx(g.string_radius[s], abs=1e-6)
     # The G string lies below the D-G line through the arch: bowing it tilts the other way
     # from bowing D.
@@ -177,11 +179,11 @@ def test_bow_plane_tilts_away_from_the_neighbours():
 
 def test_targets_are_validated():
     with pytest.raises(ValueError, match="finger"):
-        PlayingTargets([0], [0.9], [5], [0], [0.5], [0.05])
+        PerformerTargets([0], [0.9], [5], [0], [0.5], [0.05])
     with pytest.raises(ValueError, match="stop_string"):
-        PlayingTargets([4], [0.9], [1], [0], [0.5], [0.05])
+        PerformerTargets([4], [0.9], [1], [0], [0.5], [0.05])
     with pytest.raises(ValueError, match="bow_position"):
-        PlayingTargets([0], [0.9], [1], [0], [1.5], [0.05])
+        PerformerTargets([0], [0.9], [1], [0], [1.5], [0.05])
 
 
 def test_passage_bowing():
@@ -207,7 +209,7 @@ def test_deterministic_and_silent_frames():
 
 @pytest.fixture(scope="module")
 def grid_and_exact():
-    from elgar_phys.synth.grid_sdf import GridSDF
+    from elgar_phys.physics.grid_sdf import GridSDF
 
     meshes = list(cello_meshes().values())
     return GridSDF.cached(), MeshSDF.from_trimesh(*meshes, max_dist=0.15), meshes
@@ -321,11 +323,11 @@ def test_performer_runs_without_warp_and_trimesh(grid_and_exact):
 def test_rest_frames_of_the_coarse_pass_start_from_their_bowed_neighbours():
     """Lifted-bow coarse frames become the linear blend of the bowed frames around them (held
     before the first and after the last); bowed frames are kept; clips stay apart."""
-    from elgar_phys.synth.performer import PlayingTargets, _bridge_rests, _coarse_frames
+    from elgar_phys.synth.performer import PerformerTargets, _bridge_rests, _coarse_frames
 
-    def clip(bow: list[int]) -> PlayingTargets:
+    def clip(bow: list[int]) -> PerformerTargets:
         n = len(bow)
-        return PlayingTargets(np.full(n, -1), np.ones(n), np.zeros(n, dtype=int), np.array(bow),
+        return PerformerTargets(np.full(n, -1), np.ones(n), np.zeros(n, dtype=int), np.array(bow),
                               np.full(n, 0.5), np.full(n, 0.05))
 
     stride = 2

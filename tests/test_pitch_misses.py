@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from project_scripts import load_script
 
-from elgar_phys import metrics
-from elgar_phys.cello import default_cello
+from elgar_phys.check import metrics
+from elgar_phys.geometry.cello import default_cello
 
 G = default_cello()
 D, A = 2, 3

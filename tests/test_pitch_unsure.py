@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from elgar_phys import audio, targets
-from elgar_phys.audio import PitchConfig, PitchTrack
+from elgar_phys.audio import f0 as audio
+from elgar_phys.audio import targets
+from elgar_phys.audio.f0 import PitchConfig, PitchTrack
 from elgar_phys.synth.sound import write_wav
 
 
@@ -42,10 +43,9 @@ def test_unsure_frames_are_unvoiced_in_the_targets(track_with_a_doubtful_stretch
 
 
 def test_the_report_counts_them(track_with_a_doubtful_stretch) -> None:
-    from elgar_phys.cli import demo_motion_path
-    from elgar_phys.motion import load_motion
-    from elgar_phys.report import format_report
-    from elgar_phys.verdict import VerdictConfig, check_against
+    from elgar_phys.check.report import format_report
+    from elgar_phys.check.verdict import VerdictConfig, check_against
+    from elgar_phys.motion.file import demo_motion_path, load_motion
 
     path, _ = track_with_a_doubtful_stretch
     motion = load_motion(demo_motion_path())

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys.motion import Motion, to_model_vector
-from elgar_phys.objective import LEFT_TIPS, PhysicsObjective
-from elgar_phys.reach import (
+from elgar_phys.audio.targets import targets_for_motion, targets_from_f0
+from elgar_phys.motion.file import Motion, to_model_vector
+from elgar_phys.physics.contact_ik import (
     BOW_REACH_JOINTS,
     LIFT_FINGERS,
     ReachConfig,
@@ -20,13 +20,12 @@ from elgar_phys.reach import (
     reach_columns,
     reach_contacts,
 )
-from elgar_phys.targets import targets_for_motion, targets_from_f0
+from elgar_phys.physics.objective import LEFT_TIPS, PhysicsObjective
 
 
 @pytest.fixture(scope="module")
 def clean() -> Motion:
-    from elgar_phys.cli import demo_motion_path
-    from elgar_phys.motion import load_motion
+    from elgar_phys.motion.file import demo_motion_path, load_motion
 
     return load_motion(demo_motion_path())
 

@@ -8,10 +8,7 @@ import numpy as np
 import pytest
 from project_scripts import load_script
 
-from elgar_phys.cello import default_cello
-from elgar_phys.cli import demo_motion_path
-from elgar_phys.motion import load_motion, save_motion
-from elgar_phys.realism import (
+from elgar_phys.check.realism import (
     ClipSignals,
     band_shares,
     bow_changes,
@@ -25,6 +22,8 @@ from elgar_phys.realism import (
     sway_amplitude,
     velocity_power,
 )
+from elgar_phys.geometry.cello import default_cello
+from elgar_phys.motion.file import demo_motion_path, load_motion, save_motion
 
 GEOM = default_cello()
 

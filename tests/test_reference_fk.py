@@ -3,9 +3,9 @@
 import numpy as np
 import torch
 
-from elgar_phys.cello import default_cello
-from elgar_phys.kinematics import BodyModel
-from elgar_phys.motion import load_motion
+from elgar_phys.geometry.cello import default_cello
+from elgar_phys.geometry.kinematics import BodyModel
+from elgar_phys.motion.file import load_motion
 
 
 def nearest_left_fingertip_to_string_mm(spd_dir) -> np.ndarray:

@@ -9,26 +9,25 @@ import pytest
 import torch
 from planted_faults import copy_motion, plant_bow_on_the_g_string, pose_motion
 
-from elgar_phys import skeleton
-from elgar_phys.bow import bow_frame
-from elgar_phys.cello import default_cello
-from elgar_phys.check import CheckConfig, CheckReport, Thresholds, check_motion
-from elgar_phys.motion import Motion, MotionError, to_model_vector
-from elgar_phys.refine import (
+from elgar_phys.audio.targets import targets_for_motion, targets_from_f0
+from elgar_phys.check.measure import CheckConfig, CheckReport, Thresholds, check_motion
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.bow import bow_frame
+from elgar_phys.geometry.cello import default_cello
+from elgar_phys.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from elgar_phys.motion.file import Motion, MotionError, to_model_vector
+from elgar_phys.physics.guidance import guidance_fn, guidance_weight
+from elgar_phys.physics.refine import (
     RefineConfig,
     RepairConfig,
     blend_runs,
     deep_runs,
-    guidance_fn,
-    guidance_weight,
     joint_deviation_mm,
     motion_from_vector,
     refine_in_blocks,
     refine_motion,
 )
-from elgar_phys.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from elgar_phys.scene.queries import cello_sdfs
-from elgar_phys.targets import targets_for_motion, targets_from_f0
 
 GEOM = default_cello()
 D = 2
@@ -37,8 +36,7 @@ NO_MUJOCO = CheckConfig(with_mujoco=False)
 
 @pytest.fixture(scope="module")
 def clean() -> Motion:
-    from elgar_phys.cli import demo_motion_path
-    from elgar_phys.motion import load_motion
+    from elgar_phys.motion.file import demo_motion_path, load_motion
 
     return load_motion(demo_motion_path())
 
@@ -87,7 +85,7 @@ def test_passing_waits_for_the_jerk_limit(clean):
 
 def test_last_round_queries_the_meshes_exactly(clean, monkeypatch):
     """In linear mode the budget's last round (and only it) runs on exact SDF queries."""
-    from elgar_phys.objective import ObjectiveConfig, PhysicsObjective
+    from elgar_phys.physics.objective import ObjectiveConfig, PhysicsObjective
 
     switched: list[str] = []
     original = PhysicsObjective.set_sdf_mode
@@ -299,7 +297,7 @@ def test_vector_round_trip_keeps_the_motion(clean):
 
 
 def test_guidance_gradient_matches_finite_differences(clean):
-    from elgar_phys.objective import PhysicsObjective
+    from elgar_phys.physics.objective import PhysicsObjective
 
     class Affine:  # a normaliser with a non-trivial scale
         def __init__(self, mean, std):
@@ -347,7 +345,7 @@ def test_guidance_schedules():
 
 def test_cli_refines_and_never_overwrites_the_input(clean, tmp_path, capsys):
     from elgar_phys.cli import main
-    from elgar_phys.motion import load_motion, save_motion
+    from elgar_phys.motion.file import load_motion, save_motion
 
     src = save_motion(clean, tmp_path / "in.npz")
     before = src.read_bytes()
@@ -368,7 +366,7 @@ def test_cli_refines_and_never_overwrites_the_input(clean, tmp_path, capsys):
 
 
 def test_guidance_on_a_batch_of_windows(clean):
-    from elgar_phys.objective import PhysicsObjective
+    from elgar_phys.physics.objective import PhysicsObjective
 
     class Identity:
         def denormalize(self, x):

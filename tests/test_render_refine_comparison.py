@@ -32,7 +32,7 @@ def test_picks_the_deepest_penetration_that_refinement_removed(script):
 
 
 def test_every_part_the_check_names_is_a_scene_geom(script):
-    from elgar_phys.kinematics import BodyModel
+    from elgar_phys.geometry.kinematics import BodyModel
     from elgar_phys.scene.pose import scene_model
     from elgar_phys.scene.primitives import primitive_layout
 

@@ -3,7 +3,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from elgar_phys import rotations as R
+from elgar_phys.geometry import rotations as R
 
 
 @pytest.fixture

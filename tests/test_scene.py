@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys import skeleton
-from elgar_phys.cello import STRING_NAMES, default_cello
-from elgar_phys.kinematics import BodyModel
-from elgar_phys.motion import Motion, load_motion
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.cello import STRING_NAMES, default_cello
+from elgar_phys.geometry.kinematics import BodyModel
+from elgar_phys.motion.file import Motion, load_motion
 from elgar_phys.scene.mjcf import BODY_PREFIX, BOW_PREFIX, CELLO_PREFIX, build_scene
 from elgar_phys.scene.pose import ScenePoser, load_committed_scene, motion_qpos, scene_model
 

@@ -7,7 +7,8 @@ import pytest
 import torch
 from scipy.signal import welch
 
-from elgar_phys.audio import PitchConfig, load_audio
+from elgar_phys.audio.decode import load_audio
+from elgar_phys.audio.f0 import PitchConfig
 from elgar_phys.synth import fluid
 from elgar_phys.synth.expression import ExpressionConfig, open_string_hz, performance_curves
 from elgar_phys.synth.phrases import (
@@ -293,7 +294,7 @@ def test_a_still_bow_on_the_string_damps_it_where_a_lifted_one_lets_it_ring(voic
 
 @pytest.mark.parametrize("voice", VOICES)
 def test_the_waveform_polarity_follows_the_bow_direction_in_both_voices(voice):
-    from elgar_phys.features import FeatureSpec, frame_centres, polarity_columns
+    from elgar_phys.audio.features import FeatureSpec, frame_centres, polarity_columns
 
     controls = phrase_controls()
     audio = render_audio(controls, SR, voice)

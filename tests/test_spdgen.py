@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from elgar_phys import skeleton
-from elgar_phys.cello import default_cello
-from elgar_phys.dataset import DatasetError
-from elgar_phys.rotations import axis_angle_to_matrix, axis_angle_to_rot6d
-from elgar_phys.spdgen import read_hdf5_pieces, spd6d_to_ours, spdgen_windows
+from elgar_phys.capture.spdgen import read_hdf5_pieces, spd6d_to_ours, spdgen_windows
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.cello import default_cello
+from elgar_phys.geometry.rotations import axis_angle_to_matrix, axis_angle_to_rot6d
+from elgar_phys.model.windows import DatasetError
 
 T = 200
 

@@ -18,10 +18,10 @@ import torch
 from project_scripts import load_script
 from synthetic_dataset import make_dataset
 
-from elgar_phys import checkpoint as ckpt
 from elgar_phys.cli import main
 from elgar_phys.errors import UsageError
-from elgar_phys.train import (
+from elgar_phys.model import checkpoint as ckpt
+from elgar_phys.model.train import (
     Distributed,
     GlobalBatchSampler,
     StopRequest,
@@ -91,7 +91,7 @@ def test_stop_and_resume_equals_an_uninterrupted_run(data, tmp_path):
 def test_resume_after_sigkill_equals_an_uninterrupted_run(data, tmp_path):
     """A real kill, the moment the first checkpoint lands: the run continues exactly."""
     config = _config(data, tmp_path / "killed", steps=12, checkpoint_every=2, val_every=100)
-    argv = [sys.executable, "-m", "elgar_phys.train", "--data", str(data), "--out",
+    argv = [sys.executable, "-m", "elgar_phys.model.train", "--data", str(data), "--out",
             str(config.out), "--config", "tiny", "--dropout", "0.1", "--batch-size", "4",
             "--steps", "12", "--warmup-steps", "2", "--checkpoint-every", "2", "--val-every",
             "100", "--log-every", "1", "--window", "30", "--hop", "15", "--num-workers", "0",
@@ -214,9 +214,9 @@ def test_init_stats_keep_the_initial_models_normalisation(data, tmp_path):
 
 def _as_version_1(src, dst):
     """The export at src as if trained on version-1 features (no polarity columns)."""
-    from elgar_phys.features import FeatureSpec
+    from elgar_phys.audio.features import FeatureSpec
     from elgar_phys.model.normalizer import Normalizer
-    from elgar_phys.train import AUDIO_INPUT
+    from elgar_phys.model.train import AUDIO_INPUT
 
     config = ckpt.read_config(src)
     old = FeatureSpec.from_dict({**config["feature_spec"], "version": 1})
@@ -232,7 +232,7 @@ def _as_version_1(src, dst):
 
 
 def test_a_run_on_newer_features_starts_from_an_older_model(data, tmp_path):
-    from elgar_phys.train import AUDIO_INPUT
+    from elgar_phys.model.train import AUDIO_INPUT
 
     first = train(_config(data, tmp_path / "a", steps=2, val_every=100))
     older = _as_version_1(first.final, tmp_path / "v1")

@@ -7,13 +7,13 @@ import pytest
 import soundfile as sf
 
 from elgar_phys.cli import main
-from elgar_phys.motion import Motion, save_motion
-from elgar_phys.skeleton import BodyConfig
+from elgar_phys.geometry.skeleton import BodyConfig
+from elgar_phys.motion.file import Motion, save_motion
 
 
 @pytest.fixture(scope="module")
 def backend():
-    from elgar_phys.gl import RenderingUnavailable, select_offscreen_backend
+    from elgar_phys.scene.offscreen import RenderingUnavailable, select_offscreen_backend
 
     try:
         return select_offscreen_backend()
@@ -63,7 +63,7 @@ def test_unknown_camera_is_a_usage_error(tmp_path, backend, capsys):
 
 
 def test_viewer_keys():
-    from elgar_phys.viewer import _Playback
+    from elgar_phys.render.viewer import _Playback
 
     p = _Playback()
     p.key(_Playback.SPACE)
@@ -76,7 +76,7 @@ def test_viewer_keys():
 def test_missing_sounddevice_is_said_once(monkeypatch, capsys, tmp_path):
     import builtins
 
-    from elgar_phys import viewer
+    from elgar_phys.render import viewer
 
     real_import = builtins.__import__
 

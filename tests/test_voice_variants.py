@@ -10,12 +10,12 @@ import pytest
 import torch
 from synthetic_dataset import make_dataset
 
-from elgar_phys.dataset import WindowDataset, load_manifest
+from elgar_phys.audio.features import FeatureSpec
 from elgar_phys.errors import UsageError
-from elgar_phys.features import FeatureSpec
 from elgar_phys.model.augment import NEPER_PER_DB, AugmentConfig, augment_features
+from elgar_phys.model.train import TrainConfig, train
+from elgar_phys.model.windows import WindowDataset, load_manifest
 from elgar_phys.synth.variants import VARIANTS_FILE, VariantConfig, clip_voices, merge_variants
-from elgar_phys.train import TrainConfig, train
 
 torch.set_num_threads(1)
 SPEC = FeatureSpec()

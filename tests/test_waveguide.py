@@ -80,7 +80,7 @@ def test_silent_before_the_first_note_and_louder_when_played_louder():
 @pytest.mark.parametrize("seed", (1, 2))
 @pytest.mark.parametrize("f0,string", [(98.0, 1), (220.0, 3), (329.6, 3), (523.3, 3)])
 def test_the_tracker_hears_the_note_in_the_middle_register(f0, string, seed):
-    from elgar_phys.audio import PitchConfig, estimate_f0
+    from elgar_phys.audio.f0 import PitchConfig, estimate_f0
 
     y = render_audio(long_note(f0, string, change=None), SR, "waveguide", seed)
     track = estimate_f0(y, SR, PitchConfig(method="crepe", model="tiny"))

@@ -7,13 +7,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from elgar_phys import generate as gen
-from elgar_phys.checkpoint import save_checkpoint
-from elgar_phys.features import FeatureSpec
+from elgar_phys.audio.features import FeatureSpec
+from elgar_phys.model.checkpoint import save_checkpoint
 from elgar_phys.model.denoiser import Denoiser, DenoiserConfig
 from elgar_phys.model.diffusion import DiffusionConfig
 from elgar_phys.model.normalizer import Normalizer
-from elgar_phys.motion import load_motion, to_model_vector
+from elgar_phys.motion.file import load_motion, to_model_vector
+from elgar_phys.pipeline import generate as gen
 
 
 def save_tiny_checkpoint(path: Path, spec: FeatureSpec, window: int, motion_std: float) -> Path:

@@ -87,7 +87,7 @@ def render_piece(etude: str, voice: str, config: UnseenConfig) -> Piece:
 
 def written_targets(plan):
     """Playing targets from the written notes (the plan's sounding pitch)."""
-    from elgar_phys.targets import targets_from_f0
+    from elgar_phys.audio.targets import targets_from_f0
 
     f0 = plan.controls.f0_hz
     return targets_from_f0(f0, f0 > 0, source="written notes")
@@ -96,7 +96,7 @@ def written_targets(plan):
 def f0_accuracy(f0_hz: np.ndarray, voiced: np.ndarray, plan) -> dict[str, float]:
     """Share of the written notes' steady frames tracked voiced and within 50 cents, and of all
     sounding frames; the misses by whole octaves counted apart."""
-    from elgar_phys.metrics import within_cents
+    from elgar_phys.core.pitch import within_cents
     from elgar_phys.synth.phrases import steady_frames
 
     written = plan.controls.f0_hz
@@ -128,7 +128,7 @@ def written_string_agreement(report, plan) -> float:
 def score_motion(motion, piece: Piece) -> dict:
     """The check's figures against the written notes, plus the written-string agreement and
     the deepest penetration over pair classes."""
-    from elgar_phys.check import CheckConfig, check_motion
+    from elgar_phys.check.measure import CheckConfig, check_motion
 
     report = check_motion(motion, written_targets(piece.plan),
                           config=CheckConfig(with_mujoco=False), name=piece.etude)
@@ -145,9 +145,9 @@ def score_motion(motion, piece: Piece) -> dict:
 def run_piece(piece: Piece, model, config: UnseenConfig,
               pitch_config=None) -> dict:
     """Generate from the piece's recording (through a file, as a user would) and score it."""
-    from elgar_phys.audio import PitchConfig, estimate_f0
-    from elgar_phys.generate import f0_from_features, generate, input_features
+    from elgar_phys.audio.f0 import PitchConfig, estimate_f0
     from elgar_phys.model.diffusion import GUIDANCE
+    from elgar_phys.pipeline.generate import f0_from_features, generate, input_features
     from elgar_phys.synth.sound import write_wav
 
     spec = model.feature_spec

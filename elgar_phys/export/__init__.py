@@ -10,7 +10,7 @@ import importlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from elgar_phys.motion import Motion
+from elgar_phys.motion.file import Motion
 
 # suffix -> module of this package that writes it
 FORMATS: dict[str, str] = {

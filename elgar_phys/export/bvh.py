@@ -32,10 +32,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from elgar_phys import atomic, skeleton
+from elgar_phys.core import atomic
 from elgar_phys.export import ExportOptions
 from elgar_phys.export.posing import Z_UP_TO_Y_UP, PosedMotion, pose_for_export
-from elgar_phys.motion import Motion
+from elgar_phys.geometry import skeleton
+from elgar_phys.motion.file import Motion
 
 BOW_ROOT = "bow"
 

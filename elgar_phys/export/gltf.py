@@ -31,13 +31,14 @@ import pygltflib
 import torch
 import trimesh
 
-from elgar_phys import atomic, skeleton
-from elgar_phys.bow import BowGeometry, bow_segments
-from elgar_phys.cello import CelloGeometry, default_cello
+from elgar_phys.core import atomic
 from elgar_phys.export import ExportError, ExportOptions
 from elgar_phys.export.posing import Z_UP_TO_Y_UP, PosedMotion, pose_for_export
-from elgar_phys.motion import Motion
-from elgar_phys.rotations import matrix_to_quaternion
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.bow import BowGeometry, bow_segments
+from elgar_phys.geometry.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.rotations import matrix_to_quaternion
+from elgar_phys.motion.file import Motion
 
 # sRGB colours of the scene's materials (the MuJoCo scene's palette).
 COLOURS: dict[str, tuple[float, float, float]] = {
@@ -204,7 +205,7 @@ def _bow_meshes(bow: BowGeometry, detail: MeshDetail) -> dict[str, trimesh.Trime
 
 
 def _cello_meshes(cello: CelloGeometry, detail: MeshDetail) -> dict[str, trimesh.Trimesh]:
-    from elgar_phys.cello_mesh import cello_meshes
+    from elgar_phys.geometry.cello_mesh import cello_meshes
 
     meshes = dict(cello_meshes(cello))
     meshes["strings"] = trimesh.util.concatenate([

@@ -25,12 +25,12 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from elgar_phys import atomic
+from elgar_phys.core import atomic
 from elgar_phys.export import ExportError, ExportOptions
 from elgar_phys.export.gltf import build_gltf, glb_bytes
 from elgar_phys.export.posing import Z_UP_TO_Y_UP
-from elgar_phys.framing import FramingConfig, framing_points, view_axes
-from elgar_phys.motion import Motion
+from elgar_phys.motion.file import Motion
+from elgar_phys.scene.camera import FramingConfig, framing_points, view_axes
 
 THREE_VERSION = "0.160.1"
 # import-map specifier -> file in elgar_phys/data/web
@@ -91,7 +91,7 @@ def _audio_source(audio: Path | None) -> str | None:
 
 
 def framing(motion: Motion, config: FramingConfig | None = None) -> dict:
-    """What the page needs to fit the project's framing (`elgar_phys.framing`) to the window's
+    """What the page needs to fit the project's framing (`elgar_phys.scene.camera`) to the window's
     aspect, in glTF axes: the extreme points of what must stay in view, the view's axes and
     margins. The distance `framing.fit_view` solves is convex in each point, so the points'
     convex hull vertices give the same answer as all of them."""
@@ -197,7 +197,7 @@ const [forward, right, up] = [view.forward, view.right, view.up]
 const box = new THREE.Box3().setFromPoints(view.points.map((p) => new THREE.Vector3(...p)));
 const target = box.getCenter(new THREE.Vector3());
 function frameView() {
-  // elgar_phys.framing.fit_view for this window's aspect: the nearest distance along the
+  // elgar_phys.scene.camera.fit_view for this window's aspect: the nearest distance along the
   // view's direction at which every point, padded by the margin, lies inside `fill`.
   const tanV = Math.tan(THREE.MathUtils.degToRad(view.fov) / 2) * view.fill;
   const tanH = tanV * camera.aspect;

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from elgar_phys.bow import BowGeometry, bow_frame
-from elgar_phys.cello import CelloGeometry, default_cello
-from elgar_phys.kinematics import BodyModel
-from elgar_phys.motion import Motion
+from elgar_phys.geometry.bow import BowGeometry, bow_frame
+from elgar_phys.geometry.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.kinematics import BodyModel
+from elgar_phys.motion.file import Motion
 
 # Project world (+Z up) -> a +Y-up format: (x, y, z) -> (x, z, -y), a -90° turn about x.
 Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])

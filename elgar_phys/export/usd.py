@@ -28,13 +28,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from elgar_phys import atomic, skeleton
-from elgar_phys.bow import BowGeometry, bow_segments
-from elgar_phys.cello import CelloGeometry, default_cello
+from elgar_phys.core import atomic
 from elgar_phys.export import ExportError, ExportOptions
 from elgar_phys.export.posing import Z_UP, PosedMotion, pose_for_export
-from elgar_phys.motion import Motion
-from elgar_phys.rotations import matrix_to_quaternion
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.bow import BowGeometry, bow_segments
+from elgar_phys.geometry.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.rotations import matrix_to_quaternion
+from elgar_phys.motion.file import Motion
 
 try:
     from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdMedia, UsdSkel, Vt
@@ -157,7 +158,7 @@ def _capsule_body(stage: Usd.Stage, root: Sdf.Path, posed: PosedMotion) -> None:
 
 
 def _cello(stage: Usd.Stage, root: Sdf.Path, cello: CelloGeometry) -> None:
-    from elgar_phys.cello_mesh import cello_meshes  # needs trimesh, as the meshes do
+    from elgar_phys.geometry.cello_mesh import cello_meshes  # needs trimesh, as the meshes do
 
     group = UsdGeom.Xform.Define(stage, root.AppendChild("Cello"))
     for name, mesh in cello_meshes(cello).items():

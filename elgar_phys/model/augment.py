@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, fields
 
 import torch
 
-from elgar_phys.features import FeatureSpec
+from elgar_phys.audio.features import FeatureSpec
 
 NEPER_PER_DB = math.log(10.0) / 10.0  # log-mel is ln(power): 1 dB of power is this many nepers
 TIMBRE_GROUPS = ("mel", "chroma", "polarity")

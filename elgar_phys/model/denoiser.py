@@ -21,8 +21,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from elgar_phys.features import FeatureSpec
-from elgar_phys.motion import MODEL_DIM
+from elgar_phys.audio.features import FeatureSpec
+from elgar_phys.motion.file import MODEL_DIM
 
 
 @dataclass(frozen=True)

@@ -30,10 +30,10 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 import torch
 
-from elgar_phys import skeleton
-from elgar_phys.kinematics import BodyModel, FKResult
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.kinematics import BodyModel, FKResult
+from elgar_phys.geometry.rotations import axis_angle_to_matrix, rot6d_to_matrix
 from elgar_phys.model.normalizer import Normalizer
-from elgar_phys.rotations import axis_angle_to_matrix, rot6d_to_matrix
 
 N_LEFT_TIPS = 5  # fingertips 0..4 of the FK are the left hand's
 FOOT_JOINTS = tuple(skeleton.JOINT_INDEX[n] for n in ("left_ankle", "right_ankle", "left_foot",
@@ -191,7 +191,7 @@ class MotionLosses:
     def __init__(self, normalizer: Normalizer, weights: LossWeights = LossWeights(),
                  body_model: BodyModel | None = None, geom=None,
                  body: skeleton.BodyConfig | None = None):
-        from elgar_phys.cello import default_cello
+        from elgar_phys.geometry.cello import default_cello
 
         self.normalizer = normalizer
         self.weights = weights

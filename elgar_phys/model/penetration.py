@@ -2,11 +2,11 @@
 
 The check and refinement measure the cello with warp's exact mesh SDF on an active set chosen on
 the CPU. Training needs every frame of every batch at every step, on machines where warp may be
-absent, so the cello here is its grid SDF (`elgar_phys.synth.grid_sdf`, the one the synthetic
+absent, so the cello here is its grid SDF (`elgar_phys.physics.grid_sdf`, the one the synthetic
 performer solves against): trilinear in torch, differentiable, on any device, and fine-sampled
 in the band around the surface where contacts happen. Capsules, palm boxes and the bow come from
 the one primitive layout (`elgar_phys.scene.primitives`), segment distances from
-`elgar_phys.objective`. Each class is the frame mean of the summed squared violations of
+`elgar_phys.physics.objective`. Each class is the frame mean of the summed squared violations of
 clearance ≥ margin, in the losses' length scale.
 
 The seat is not a training term: its geometry belongs to the MuJoCo scene, and the model does not
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from elgar_phys.cello import CelloGeometry, default_cello
-from elgar_phys.kinematics import BodyModel, FKResult
-from elgar_phys.objective import segment_distance
+from elgar_phys.geometry.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.kinematics import BodyModel, FKResult
+from elgar_phys.physics.objective import segment_distance
 from elgar_phys.scene.primitives import pose_primitives, primitive_layout
 
 CLASSES = ("hand_cello", "body_cello", "bow_cello", "bow_body", "fingers_strings", "floor")
@@ -45,7 +45,7 @@ class PenetrationLoss:
 
     def __init__(self, body_model: BodyModel, geom: CelloGeometry | None = None,
                  config: PenetrationConfig = PenetrationConfig(), grid=None):
-        from elgar_phys.synth.grid_sdf import GridSDF
+        from elgar_phys.physics.grid_sdf import GridSDF
 
         self.config = config
         self.geom = geom or default_cello()

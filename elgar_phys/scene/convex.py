@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from elgar_phys.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.cello import CelloGeometry, default_cello
 
 if TYPE_CHECKING:
     import trimesh

@@ -17,9 +17,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from elgar_phys import skeleton
-from elgar_phys.bow import BowGeometry, bow_segments
-from elgar_phys.cello import STRING_NAMES, CelloGeometry
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.bow import BowGeometry, bow_segments
+from elgar_phys.geometry.cello import STRING_NAMES, CelloGeometry
 from elgar_phys.scene.convex import PieceConfig
 
 if TYPE_CHECKING:  # meshes need trimesh; the configs here must import without it
@@ -287,8 +287,8 @@ def _text(root: ET.Element) -> str:
 def build_scene(config: SceneConfig | None = None, geom: CelloGeometry | None = None
                 ) -> dict[str, str]:
     """All files of the scene: {relative path: text}. `scene.xml` includes the others."""
-    from elgar_phys.cello import default_cello
-    from elgar_phys.cello_mesh import cello_meshes
+    from elgar_phys.geometry.cello import default_cello
+    from elgar_phys.geometry.cello_mesh import cello_meshes
     from elgar_phys.scene.convex import body_pieces
 
     config = config or SceneConfig()

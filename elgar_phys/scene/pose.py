@@ -14,12 +14,12 @@ import mujoco
 import numpy as np
 import torch
 
-from elgar_phys import skeleton
-from elgar_phys.bow import bow_frame
-from elgar_phys.cello import CelloGeometry, default_cello
-from elgar_phys.kinematics import BodyModel, FKResult
-from elgar_phys.motion import Motion
-from elgar_phys.rotations import matrix_to_quaternion
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.bow import bow_frame
+from elgar_phys.geometry.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.kinematics import BodyModel, FKResult
+from elgar_phys.geometry.rotations import matrix_to_quaternion
+from elgar_phys.motion.file import Motion
 from elgar_phys.scene.mjcf import BODY_PREFIX, BOW_PREFIX, SceneConfig, build_scene
 
 # Where the bow waits when a motion has none: under the floor, out of every camera and contact.

@@ -12,9 +12,9 @@ from functools import lru_cache
 import numpy as np
 import torch
 
-from elgar_phys import skeleton
-from elgar_phys.bow import BowGeometry, bow_frame, bow_segments
-from elgar_phys.kinematics import BodyModel, FKResult
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.bow import BowGeometry, bow_frame, bow_segments
+from elgar_phys.geometry.kinematics import BodyModel, FKResult
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from elgar_phys.cello import CelloGeometry, cello_meshes, default_cello
+from elgar_phys.geometry.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.cello_mesh import cello_meshes
 from elgar_phys.scene.primitives import PosedPrimitives, PrimitiveLayout
 
 # Pair classes of the report, in display order.

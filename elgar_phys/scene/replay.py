@@ -14,8 +14,8 @@ from functools import lru_cache
 import mujoco
 import numpy as np
 
-from elgar_phys import skeleton
-from elgar_phys.cello import STRING_NAMES
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.cello import STRING_NAMES
 from elgar_phys.scene.mjcf import BODY_PREFIX, BOW_PREFIX, CELLO_PREFIX
 from elgar_phys.scene.pose import ScenePoser
 from elgar_phys.scene.queries import NECK_PARTS

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import warp as wp
 
-from elgar_phys.native_io import native_stderr_muted
+from elgar_phys.core.native_stderr import native_stderr_muted
 
 _initialized = False
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from elgar_phys.bow import BowGeometry
+from elgar_phys.geometry.bow import BowGeometry
 from elgar_phys.synth.fingering import FingeredNote
 from elgar_phys.synth.score import Score
 

@@ -5,7 +5,7 @@ sound. Scores, plans, audio and features are made in worker processes over the C
 performer solves the clips' frames in large batches on the build's device while the workers go
 on. Every file is written atomically and a clip counts as done once its motion, audio and
 features all exist, so an interrupted build resumes where it stopped. The manifest and the
-train-split statistics are rewritten at the end (layout: docs in `elgar_phys.dataset`).
+train-split statistics are rewritten at the end (layout: docs in `elgar_phys.model.windows`).
 """
 
 from __future__ import annotations
@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from elgar_phys import atomic
+from elgar_phys.audio.features import FeatureSpec
+from elgar_phys.core import atomic
 from elgar_phys.errors import UsageError
-from elgar_phys.features import FeatureSpec
-from elgar_phys.synth.performer import PerformerConfig, PlayingTargets, resolve_sdf
+from elgar_phys.synth.performer import PerformerConfig, PerformerTargets, resolve_sdf
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +90,7 @@ def clip_done(out: Path, name: str) -> bool:
 @dataclass
 class _Prepared:
     index: int
-    targets: PlayingTargets
+    targets: PerformerTargets
     seconds: float
 
 
@@ -109,7 +109,7 @@ def clip_plan(i: int, cfg: BuildConfig):
 def prepare_clip(out: Path, i: int, cfg: BuildConfig) -> _Prepared:
     """Score, plan, audio and features of clip i (audio and features written unless present);
     returns the performer's targets."""
-    from elgar_phys.features import compute_features
+    from elgar_phys.audio.features import compute_features
     from elgar_phys.synth.sound import render_audio, write_wav
 
     start = time.perf_counter()
@@ -154,7 +154,7 @@ def _prepared(out: Path, todo: list[int], cfg: BuildConfig) -> Iterator[_Prepare
 
 
 def _perform_and_save(out: Path, batch: list[_Prepared], cfg: PerformerConfig) -> None:
-    from elgar_phys.motion import save_motion
+    from elgar_phys.motion.file import save_motion
     from elgar_phys.synth.performer import perform_batch
 
     motions = perform_batch([p.targets for p in batch], cfg)
@@ -164,8 +164,8 @@ def _perform_and_save(out: Path, batch: list[_Prepared], cfg: PerformerConfig) -
 
 def build_dataset(out: str | Path, cfg: BuildConfig = BuildConfig()) -> Path:
     """Build (or finish) the dataset in `out`; returns the manifest's path."""
-    from elgar_phys.log import bar as progress_bar
-    from elgar_phys.log import bars_enabled
+    from elgar_phys.core.log import bar as progress_bar
+    from elgar_phys.core.log import bars_enabled
 
     out = Path(out)
     _pin_performer(out, cfg.performer)
@@ -260,7 +260,7 @@ def write_manifest(out: Path, cfg: BuildConfig) -> Path:
 
 def write_stats(out: Path, names: list[str]) -> Path:
     """stats.npz: per-dimension mean and std of motion vectors and features over `names`."""
-    from elgar_phys.motion import load_motion, to_model_vector
+    from elgar_phys.motion.file import load_motion, to_model_vector
 
     acc: dict[str, list[np.ndarray]] = {"motion": [], "feature": []}
     for name in names:
@@ -272,7 +272,7 @@ def write_stats(out: Path, names: list[str]) -> Path:
         x = np.concatenate(rows) if rows else np.zeros((1, 1))
         arrays[f"{key}_mean"] = x.mean(0)
         arrays[f"{key}_std"] = x.std(0)
-    from elgar_phys.synth.cache import save_arrays
+    from elgar_phys.core.cache import save_arrays
 
     return save_arrays(out / "stats.npz", arrays, compress=False)
 
@@ -280,8 +280,8 @@ def write_stats(out: Path, names: list[str]) -> Path:
 def prepare_cache(performer: PerformerConfig | None = None) -> list[Path]:
     """Compute (where warp and trimesh exist) or load every cached array the performer needs
     on a machine without them; returns those cache files."""
+    from elgar_phys.physics.grid_sdf import grid_arrays
     from elgar_phys.synth import cache
-    from elgar_phys.synth.grid_sdf import grid_arrays
     from elgar_phys.synth.seated_pose import _cached_solve, neck_back_profile
 
     cache.USED.clear()

@@ -27,7 +27,7 @@ LN2 = float(np.log(2.0))
 @lru_cache(maxsize=1)
 def open_string_hz() -> np.ndarray:
     """Open pitches C G D A of the project's cello."""
-    from elgar_phys.cello import default_cello
+    from elgar_phys.geometry.cello import default_cello
 
     hz = np.array(default_cello().open_pitch_hz, dtype=np.float64)
     hz.setflags(write=False)

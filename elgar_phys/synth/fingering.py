@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from elgar_phys.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.cello import CelloGeometry, default_cello
 from elgar_phys.synth.score import Score
 
 NECK_POSITIONS = tuple(range(1, 13))  # index finger 1 (half position) .. 12 (seventh)

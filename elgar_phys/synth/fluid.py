@@ -299,7 +299,7 @@ def render_fluidsynth(controls, sr: int, soundfont: str | None = None, seed: int
         font = Path(setup[1])
     else:
         font = soundfont_path(soundfont)
-    from elgar_phys.audio import load_audio
+    from elgar_phys.audio.decode import load_audio
 
     variation = None if seed is None else draw_variation(np.random.default_rng([seed, 7]), cfg)
     midi = controls_to_midi(controls, variation, 0 if seed is None else seed, cfg)

@@ -18,12 +18,12 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from elgar_phys import skeleton
-from elgar_phys.bow import BowGeometry, bow_plane_at, bow_segments
-from elgar_phys.cello import CelloGeometry, default_cello
-from elgar_phys.kinematics import BodyModel, FKResult
-from elgar_phys.motion import Motion
-from elgar_phys.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.bow import BowGeometry, bow_plane_at, bow_segments
+from elgar_phys.geometry.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.kinematics import BodyModel, FKResult
+from elgar_phys.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
+from elgar_phys.motion.file import Motion
 from elgar_phys.scene.primitives import bow_rotation
 from elgar_phys.synth.seated_pose import (
     BodySamples,
@@ -64,7 +64,7 @@ PERFORMER_JOINTS: tuple[int, ...] = (
 
 
 @dataclass
-class PlayingTargets:
+class PerformerTargets:
     """What to play, frame by frame (T frames at the performer's frame rate)."""
 
     stop_string: np.ndarray  # (T,) int, -1 = open / no stop, 0 C .. 3 A
@@ -130,7 +130,7 @@ class Note(NamedTuple):
 def passage_targets(notes: Sequence[Note], bow_range: tuple[float, float] = (0.2, 0.8),
                     bow_speed_m_s: float = 0.35, sounding_point_m: float = 0.05,
                     fps: float = 30.0, bow: BowGeometry | None = None,
-                    start_position: float = 0.35) -> PlayingTargets:
+                    start_position: float = 0.35) -> PerformerTargets:
     """Targets for a note list: strokes alternate down (toward the tip) and up; slurred notes
     share a stroke, whose length follows the bow speed, kept within `bow_range`; during a rest
     the lifted bow stays where it was."""
@@ -163,7 +163,7 @@ def passage_targets(notes: Sequence[Note], bow_range: tuple[float, float] = (0.2
             finger += [n.finger if stopped else 0] * n.frames
             bstring += [n.string] * n.frames
         p, down = end, not down
-    return PlayingTargets(np.array(stop), np.array(frac), np.array(finger), np.array(bstring),
+    return PerformerTargets(np.array(stop), np.array(frac), np.array(finger), np.array(bstring),
                           np.clip(pos, 0.0, 1.0), np.full(len(stop), sounding_point_m))
 
 
@@ -307,7 +307,7 @@ class _Targets:
     neighbour: torch.Tensor  # (T, 4) bool: strings the hair must clear
 
 
-def _left_hand_targets(t: PlayingTargets, geom: CelloGeometry, cfg: PerformerConfig
+def _left_hand_targets(t: PerformerTargets, geom: CelloGeometry, cfg: PerformerConfig
                        ) -> dict[str, np.ndarray]:
     """Fingertip, thumb and knuckle targets of a closed hand frame (a semitone per finger).
 
@@ -351,7 +351,7 @@ def _left_hand_targets(t: PlayingTargets, geom: CelloGeometry, cfg: PerformerCon
                                        sc.knuckle_lift_m))
 
 
-def _bow_targets(t: PlayingTargets, geom: CelloGeometry, cfg: PerformerConfig
+def _bow_targets(t: PerformerTargets, geom: CelloGeometry, cfg: PerformerConfig
                  ) -> dict[str, np.ndarray]:
     """Contact point, direction and neighbours of the hair per frame (`bow_plane`); a lifted
     bow keeps the plane of the string it last (or next) played, `bow_lift_m` above it."""
@@ -373,7 +373,7 @@ def _bow_targets(t: PlayingTargets, geom: CelloGeometry, cfg: PerformerConfig
                 neighbour=neighbour & bowed[:, None])
 
 
-def _frame_targets(clips: Sequence[PlayingTargets], geom: CelloGeometry, cfg: PerformerConfig
+def _frame_targets(clips: Sequence[PerformerTargets], geom: CelloGeometry, cfg: PerformerConfig
                    ) -> _Targets:
     """Targets of every clip, concatenated along time (each clip planned on its own)."""
     per_clip = [{**_left_hand_targets(t, geom, cfg), **_bow_targets(t, geom, cfg)}
@@ -507,7 +507,7 @@ _GRIDS: dict[tuple[str, torch.dtype], object] = {}
 
 def _grid(device: str, dtype: torch.dtype):
     """The cached grid SDF, loaded once per device and dtype."""
-    from elgar_phys.synth.grid_sdf import GridSDF
+    from elgar_phys.physics.grid_sdf import GridSDF
 
     key = (str(torch.device(device)), dtype)
     if key not in _GRIDS:
@@ -721,14 +721,14 @@ class PerformResult:
     terms: dict[str, float]
 
 
-def perform_detailed(targets: PlayingTargets, config: PerformerConfig | None = None,
+def perform_detailed(targets: PerformerTargets, config: PerformerConfig | None = None,
                      trace: list[dict[str, float]] | None = None) -> PerformResult:
     """`perform`, plus the solve time and the final cost terms (`trace`: every 25 steps)."""
     motions, seconds, terms = _solve_batch([targets], config or PerformerConfig(), trace)
     return PerformResult(motions[0], seconds, terms)
 
 
-def perform_batch(clips: Sequence[PlayingTargets], config: PerformerConfig | None = None
+def perform_batch(clips: Sequence[PerformerTargets], config: PerformerConfig | None = None
                   ) -> list[Motion]:
     """Solve many clips in one batch: their frames are concatenated along time, with no
     smoothness across clip boundaries, so each clip's motion is what `perform` gives it alone
@@ -738,17 +738,17 @@ def perform_batch(clips: Sequence[PlayingTargets], config: PerformerConfig | Non
     return _solve_batch(list(clips), config or PerformerConfig(), None)[0]
 
 
-def _solve_batch(clips: list[PlayingTargets], cfg: PerformerConfig,
+def _solve_batch(clips: list[PerformerTargets], cfg: PerformerConfig,
                  trace: list[dict[str, float]] | None
                  ) -> tuple[list[Motion], float, dict[str, float]]:
     with flush_subnormals():
         return _perform(clips, cfg, trace)
 
 
-def _subsample(t: PlayingTargets, stride: int) -> PlayingTargets:
+def _subsample(t: PerformerTargets, stride: int) -> PerformerTargets:
     """Every `stride`-th frame of `t` and its last one."""
     idx = _coarse_frames(t.num_frames, stride)
-    return PlayingTargets(t.stop_string[idx], t.stop_fraction[idx], t.finger[idx],
+    return PerformerTargets(t.stop_string[idx], t.stop_fraction[idx], t.finger[idx],
                           t.bow_string[idx], t.bow_position[idx], t.sounding_point_m[idx])
 
 
@@ -772,7 +772,7 @@ def _lowpass(x: torch.Tensor, lengths: Sequence[int], sigma: float) -> torch.Ten
     return torch.cat(out)
 
 
-def _bridge_rests(x: torch.Tensor, clips: Sequence[PlayingTargets], stride: int
+def _bridge_rests(x: torch.Tensor, clips: Sequence[PerformerTargets], stride: int
                   ) -> torch.Tensor:
     """Per clip, the coarse solution `x` with its lifted-bow frames replaced by a linear blend
     of the nearest bowed frames before and after (held at the clip's ends).
@@ -802,7 +802,7 @@ def _bridge_rests(x: torch.Tensor, clips: Sequence[PlayingTargets], stride: int
     return torch.cat(out)
 
 
-def _upsample(x: torch.Tensor, clips: Sequence[PlayingTargets], stride: int) -> torch.Tensor:
+def _upsample(x: torch.Tensor, clips: Sequence[PerformerTargets], stride: int) -> torch.Tensor:
     """Per clip, from its coarse frames to all of its frames: linear in time between coarse
     neighbours that bow the same string as the frame, else the neighbour that does (so that a
     string crossing stays sharp), else the nearer one."""
@@ -827,7 +827,7 @@ def _upsample(x: torch.Tensor, clips: Sequence[PlayingTargets], stride: int) -> 
     return torch.cat(out)
 
 
-def _perform(clips: list[PlayingTargets], cfg: PerformerConfig,
+def _perform(clips: list[PerformerTargets], cfg: PerformerConfig,
              trace: list[dict[str, float]] | None
              ) -> tuple[list[Motion], float, dict[str, float]]:
     start = time.perf_counter()
@@ -873,7 +873,7 @@ def _perform(clips: list[PlayingTargets], cfg: PerformerConfig,
     return motions, time.perf_counter() - start, terms
 
 
-def _optimise(clips: list[PlayingTargets], cfg: PerformerConfig,
+def _optimise(clips: list[PerformerTargets], cfg: PerformerConfig,
               init: tuple[torch.Tensor, torch.Tensor] | None,
               trace: list[dict[str, float]] | None
               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict[str, float]]:
@@ -907,7 +907,7 @@ def _optimise(clips: list[PlayingTargets], cfg: PerformerConfig,
     terms: dict[str, torch.Tensor] = {}
     iterator = range(cfg.iterations)
     if cfg.progress:
-        from elgar_phys.log import bar
+        from elgar_phys.core.log import bar
 
         iterator = bar(iterator, desc=f"perform {T} frames", unit="it")
     for it in iterator:
@@ -930,7 +930,7 @@ def _optimise(clips: list[PlayingTargets], cfg: PerformerConfig,
             {k: float(v.detach()) for k, v in terms.items()})
 
 
-def perform(targets: PlayingTargets, config: PerformerConfig | None = None) -> Motion:
+def perform(targets: PerformerTargets, config: PerformerConfig | None = None) -> Motion:
     """Solve every frame of `targets` in one batch; returns a `Motion` at the config's rate."""
     return perform_detailed(targets, config).motion
 

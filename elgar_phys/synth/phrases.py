@@ -98,8 +98,8 @@ def f0_recovery(controls: SoundControls, samples: np.ndarray, sr: int, pitch_con
     "sounding": the same over all sounding frames; "silent_voiced": share of silent frames
     (f0 = 0, at least `margin` frames from sound) the tracker calls voiced.
     """
-    from elgar_phys.audio import PitchConfig, estimate_f0
-    from elgar_phys.metrics import within_cents
+    from elgar_phys.audio.f0 import PitchConfig, estimate_f0
+    from elgar_phys.core.pitch import within_cents
 
     config = pitch_config or PitchConfig(model="tiny", fps=controls.fps)
     track = estimate_f0(np.asarray(samples, dtype=np.float32), sr, config)

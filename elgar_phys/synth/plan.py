@@ -1,7 +1,7 @@
 """A score turned into what the performer and the synthesiser need, frame by frame.
 
 `plan_performance` fingers the score, plans its bowing and samples both at the frame rate:
-the performer's `PlayingTargets` (stopped string, fraction and finger; bowed string, hair
+the performer's `PerformerTargets` (stopped string, fraction and finger; bowed string, hair
 contact and sounding point) and the synthesiser's `SoundControls` (pitch, string, loudness,
 signed bow speed, note starts), which sound exactly what the targets play.
 
@@ -18,11 +18,11 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from elgar_phys.bow import BowGeometry
-from elgar_phys.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.bow import BowGeometry
+from elgar_phys.geometry.cello import CelloGeometry, default_cello
 from elgar_phys.synth.bowing import BowedNote, BowingConfig, BowStroke, plan_bowing
 from elgar_phys.synth.fingering import FingeredNote, FingeringConfig, plan_fingering
-from elgar_phys.synth.performer import PlayingTargets, hand_place
+from elgar_phys.synth.performer import PerformerTargets, hand_place
 from elgar_phys.synth.score import Score
 from elgar_phys.synth.sound import SoundControls
 
@@ -71,7 +71,7 @@ class PlannedPerformance:
     fps: float
     notes: list[PlannedNote]
     strokes: list[BowStroke]
-    targets: PlayingTargets
+    targets: PerformerTargets
     controls: SoundControls
     note_index: np.ndarray  # (T,) index into `notes` of the note being played, -1 in rests
     shift: np.ndarray  # (T,) bool: the finger slides to a new position in this frame
@@ -162,7 +162,7 @@ def plan_performance(score: Score, fps: float = 30.0, config: PlanConfig | None 
         position = np.full(T, 0.5)
         sounding = np.full(T, 0.5 * (cfg.bowing.sounding_far_m + cfg.bowing.sounding_near_m))
     sounding = _smooth(sounding, cfg.sounding_smooth_frames)
-    targets = PlayingTargets(stop_string, fraction, finger, bow_string,
+    targets = PerformerTargets(stop_string, fraction, finger, bow_string,
                              np.clip(position, 0.0, 1.0), sounding)
     cs, _, f0 = targets.sounding(g)
     played = bowed_frames & ~damped

@@ -16,21 +16,21 @@ from functools import lru_cache
 import numpy as np
 import torch
 
-from elgar_phys import skeleton
-from elgar_phys.cello import CelloGeometry, default_cello
-from elgar_phys.kinematics import BodyModel, FKResult
-from elgar_phys.rotations import (
+from elgar_phys.core.cache import CacheMissError, cached_arrays, have_warp, source_key
+from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.kinematics import BodyModel, FKResult
+from elgar_phys.geometry.rotations import (
     axis_angle_to_matrix,
     matrix_to_axis_angle,
     matrix_to_quaternion,
     rot6d_to_matrix,
 )
 from elgar_phys.scene.mjcf import ChairConfig
-from elgar_phys.synth.cache import CacheMissError, cached_arrays, have_warp, source_key
 
 JI = skeleton.JOINT_INDEX
 # What the cello's meshes are made from (keys of cached arrays derived from them).
-_CELLO_SOURCES = ("elgar_phys.cello", "elgar_phys.cello_mesh")
+_CELLO_SOURCES = ("elgar_phys.geometry.cello", "elgar_phys.geometry.cello_mesh")
 _CELLO_DATA = ("data/cello_keypoints.json",)
 IDENTITY_6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 
@@ -152,7 +152,7 @@ class BodySamples:
 @lru_cache(maxsize=4)
 def cello_sdf(geom: CelloGeometry | None = None, max_dist: float = 0.15):
     """Warp SDF of the union of all cello meshes (built once per geometry)."""
-    from elgar_phys.cello_mesh import cello_meshes
+    from elgar_phys.geometry.cello_mesh import cello_meshes
     from elgar_phys.scene.kernels import MeshSDF
 
     return MeshSDF.from_trimesh(*cello_meshes(geom or default_cello()).values(),
@@ -334,7 +334,7 @@ def neck_back_profile(geom: CelloGeometry | None = None, n: int = 40
 
 def _march_neck_back(geom: CelloGeometry, n: int) -> tuple[np.ndarray, np.ndarray]:
     _require_warp("the neck profile")
-    from elgar_phys.cello_mesh import cello_meshes
+    from elgar_phys.geometry.cello_mesh import cello_meshes
     from elgar_phys.scene.kernels import MeshSDF
 
     meshes = cello_meshes(geom)
@@ -545,8 +545,8 @@ def _solve(cfg: SeatedPoseConfig) -> tuple[tuple[float, ...], tuple[float, ...]]
 @lru_cache(maxsize=4)
 def _cached_solve(cfg: SeatedPoseConfig) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """`_solve`, through the on-disk cache keyed by the config and every source it reads."""
-    key = source_key(_CELLO_SOURCES + ("elgar_phys.synth.seated_pose", "elgar_phys.skeleton",
-                                       "elgar_phys.kinematics", "elgar_phys.rotations"),
+    key = source_key(_CELLO_SOURCES + ("elgar_phys.synth.seated_pose", "elgar_phys.geometry.skeleton",
+                                       "elgar_phys.geometry.kinematics", "elgar_phys.geometry.rotations"),
                      _CELLO_DATA + ("data/smplx_skeleton.npz",), repr(cfg))
 
     def compute() -> dict[str, np.ndarray]:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from elgar_phys.atomic import atomic_path
+from elgar_phys.core.atomic import atomic_path
 
 VOICES = ("bowed", "helmholtz")  # numpy/scipy voices; "fluidsynth" too where it is installed
 # The physically modelled bowed string (elgar_phys.synth.waveguide): apart from VOICES, whose

@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from elgar_phys import atomic
+from elgar_phys.audio.features import FeatureSpec
+from elgar_phys.core import atomic
 from elgar_phys.errors import UsageError
-from elgar_phys.features import FeatureSpec
 
 VARIANTS_FILE = "variants.json"
 VARIANTS_FORMAT = "elgar-phys-voice-variants"
@@ -92,7 +92,7 @@ def _sound(i: int, voice: str, k: int, cfg: VariantConfig) -> tuple[np.ndarray, 
 
 
 def _render_clip(args: tuple[int, VariantConfig, Path]) -> tuple[str, list[dict]]:
-    from elgar_phys.features import compute_features
+    from elgar_phys.audio.features import compute_features
     from elgar_phys.synth.dataset import clip_name, clip_plan
 
     i, cfg, out = args
@@ -140,7 +140,7 @@ def merge_variants(dataset: str | Path, variants: str | Path) -> Path:
     """Copy a variants folder into a built set and list each clip's variants in its manifest.
     The set must be of the same seed, clip length and feature spec; a clip's variant must
     have as many frames as its motion."""
-    from elgar_phys.dataset import load_manifest
+    from elgar_phys.model.windows import load_manifest
     dataset, variants = Path(dataset), Path(variants)
     manifest = load_manifest(dataset)
     record = json.loads((variants / VARIANTS_FILE).read_text())

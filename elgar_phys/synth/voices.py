@@ -29,7 +29,12 @@ import numpy as np
 import scipy.fft
 from scipy.signal import butter, lfilter, oaconvolve, resample_poly, sosfilt
 
-from elgar_phys.synth.body import INSTRUMENTS, BodyConfig, body_impulse_response, body_response
+from elgar_phys.synth.body_resonance import (
+    INSTRUMENTS,
+    ResonanceConfig,
+    body_impulse_response,
+    body_response,
+)
 from elgar_phys.synth.expression import (
     ExpressionConfig,
     performance_curves,
@@ -64,7 +69,7 @@ class BowedConfig:
     # A darker, warmer instrument than the helmholtz voice's.
     # Its direct radiation reaches lower, so the C string's fundamental is not lost under the
     # third harmonic on the T1 mode (trackers then report the twelfth).
-    body: BodyConfig = BodyConfig(bridge_hill=(1900.0, 2.0, 0.7), lowpass_hz=3800.0,
+    body: ResonanceConfig = ResonanceConfig(bridge_hill=(1900.0, 2.0, 0.7), lowpass_hz=3800.0,
                                   dense_level=0.3, floor_level=0.45, floor_highpass_hz=45.0)
     table_size: int = 1024  # samples per wavetable period (>= 7 per cycle of the top harmonic)
     hop_s: float = 0.01  # wavetable update interval
@@ -218,7 +223,7 @@ def _helmholtz_expression() -> ExpressionConfig:
 class HelmholtzConfig:
     expression: ExpressionConfig = field(default_factory=_helmholtz_expression)
     # A brighter instrument, with a stronger bridge hill and more irregular upper modes.
-    body: BodyConfig = BodyConfig(bridge_hill=(2500.0, 2.5, 1.4), lowpass_hz=6000.0,
+    body: ResonanceConfig = ResonanceConfig(bridge_hill=(2500.0, 2.5, 1.4), lowpass_hz=6000.0,
                                   dense_level=0.6, floor_level=0.2)
     oversample: int = 2
     corner_hz: float = 650.0  # the soft-dynamic corner rounding (one-pole low-pass)

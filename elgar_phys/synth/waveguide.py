@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 from scipy.signal import oaconvolve, resample_poly
 
-from elgar_phys.synth.body import INSTRUMENTS, BodyConfig, body_impulse_response
+from elgar_phys.synth.body_resonance import INSTRUMENTS, ResonanceConfig, body_impulse_response
 from elgar_phys.synth.expression import (
     CENTS_PER_OCTAVE,
     ExpressionConfig,
@@ -56,7 +56,7 @@ def _waveguide_expression() -> ExpressionConfig:
 @dataclass(frozen=True)
 class WaveguideConfig:
     expression: ExpressionConfig = field(default_factory=_waveguide_expression)
-    body: BodyConfig = BodyConfig(bridge_hill=(2300.0, 2.3, 1.2), lowpass_hz=5500.0,
+    body: ResonanceConfig = ResonanceConfig(bridge_hill=(2300.0, 2.3, 1.2), lowpass_hz=5500.0,
                                   dense_level=0.5, floor_level=0.3)
     min_internal_hz: float = 44100.0
     # Wave impedance sqrt(tension x linear density), kg/s, C G D A: the wound low strings are
@@ -332,7 +332,7 @@ def _bowing(controls, curves, config: WaveguideConfig, rng: np.random.Generator,
     length_ratio = np.clip(open_hz / np.maximum(curves.f0_hz, MIN_F0_HZ), 0.05, 1.0)
     distance = (config.bow_distance_pp_m + (config.bow_distance_ff_m - config.bow_distance_pp_m)
                 * loud) * distance_jitter * np.sqrt(length_ratio)
-    from elgar_phys.cello import default_cello
+    from elgar_phys.geometry.cello import default_cello
 
     length = default_cello().string_length[string] * length_ratio
     # Schelleng: F_max = 2 Z v / (dmu beta), F_min = Z^2 v / (2 R dmu beta^2), with the

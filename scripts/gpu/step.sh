@@ -32,7 +32,7 @@ mode_args() {  # MODE -> the training flags it stands for
 }
 train_one() {  # ablation[:w_hand[:w_bow[:mode[:w_penetration]]]] out seconds steps
   local losses w wb mode pen; IFS=: read -r losses w wb mode pen <<< "$1"; w=${w:-$W_HAND}
-  python3 -m elgar_phys.train --data $DATA --out $2 --config compact --ablation $losses \
+  python3 -m elgar_phys.model.train --data $DATA --out $2 --config compact --ablation $losses \
     --batch-size $B --steps $4 --lr ${LR:-4e-4} --warmup-steps 300 --ema-decay 0.999 \
     --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \
     --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress \
@@ -61,7 +61,7 @@ if [ -f $DATA/manifest.json ] && [ ! -f $W/steps ]; then
   wait; tail -2 $W/probe_hicl_bicl.log
   python3 - > $W/steps <<'PY'
 import json, os
-from elgar_phys.train import wall_steps_per_s
+from elgar_phys.model.train import wall_steps_per_s
 rows = [json.loads(x) for x in open(os.environ["W"] + "/probe_hicl_bicl/log.jsonl") if x.strip()]
 rows = [x for x in rows if x.get("split") == "train"]
 steps_per_s = wall_steps_per_s(rows[-1], int(os.environ.get("BATCH", "64"))) if rows else 3.0
@@ -81,7 +81,7 @@ fi
 for ab in $ABL; do
   ab=$(run_name $ab); c=$W/runs/$ab/checkpoints; [ -d $c ] || continue
   last=$(ls -d $c/step_* | sort | tail -1)
-  python3 -m elgar_phys.checkpoint export $last $OUT/$ab > /dev/null && echo "$ab: $last"
+  python3 -m elgar_phys.model.checkpoint export $last $OUT/$ab > /dev/null && echo "$ab: $last"
 done
 if [ "${GPU_TESTS:-0}" = 1 ]; then  # the tests that need a GPU (skipped on the CPU)
   python3 -m pytest -q -p no:cacheprovider ${GPU_TEST_FILES:-tests/test_cuda_graph.py} 2>&1 | tail -5

@@ -1,0 +1,1 @@
+"""The one physics objective and what uses it: inverse kinematics, guided sampling and refinement."""

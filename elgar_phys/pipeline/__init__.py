@@ -1,0 +1,1 @@
+"""Audio in, checked motion out: one recording or many."""

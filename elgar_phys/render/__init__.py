@@ -1,0 +1,1 @@
+"""Pictures of a motion: offscreen frames, videos and the interactive viewer."""

@@ -6,6 +6,7 @@ the recording `elgar-phys generate` uses when given no audio.
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ FPS = 30.0
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()  # --help only
     targets = passage_targets(demo_passage(), fps=FPS)
     string, _, f0 = targets.sounding(default_cello())
     # Bow speed from the planned contact point along the hair; a new note wherever the bowed

@@ -9,6 +9,7 @@ position, 4 frames a note, open strings included, alternating bows.
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from elgar_phys.motion.file import save_motion
@@ -22,6 +23,7 @@ SCALE = [Note(D, 0, 0, 4), Note(D, 2, 1, 4), Note(D, 4, 3, 4), Note(D, 5, 4, 4),
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()  # --help only
     # The stored demo was played with the exact SDF (the CPU's default when it was made).
     motion = perform(passage_targets(SCALE), PerformerConfig(sdf="warp"))
     out = save_motion(motion, ROOT / "elgar_phys" / "data" / "demo_scale.npz")

@@ -71,7 +71,7 @@ train() {  # train RUN CONFIG ABLATION
         echo "no GPU found (NGPU=0)" >&2
         exit 1
     fi
-    "$BIN/torchrun" --standalone --nproc_per_node="$NGPU" -m elgar_phys.model.train \
+    "$BIN/torchrun" --standalone --nproc_per_node="$NGPU" -m elgar_phys.cli train \
         --data "$DATA" --out "runs/$1" --config "$2" --ablation "$3" \
         --batch-size "$BATCH" --steps "$STEPS" --lr 2e-4 --betas 0.9 0.99 \
         --weight-decay 0.01 --warmup-steps 1000 --min-lr-ratio 0.1 --grad-clip 1.0 \
@@ -80,7 +80,7 @@ train() {  # train RUN CONFIG ABLATION
 }
 
 short_train() {  # ABLATION OUT STEPS [ARGS]: compact (width 192), batch 64, on one GPU
-    "$BIN/python" -m elgar_phys.model.train --data "${TRAIN_DATA:-$SHORT_DATA}" --out "$2" \
+    "$BIN/elgar-phys" train --data "${TRAIN_DATA:-$SHORT_DATA}" --out "$2" \
         --config compact --ablation "$1" --batch-size 64 --steps "$3" --lr "${LR:-4e-4}" \
         --warmup-steps 300 --ema-decay 0.999 --checkpoint-every 500 --keep-checkpoints 2 \
         --val-every 1000000 --log-every 25 --num-workers 4 --device "$DEVICE" --seed 0 \
@@ -126,7 +126,7 @@ case "${1:-}" in
         # the shipped model of commit 0adc42f.
         TRAIN_DATA=$POLARITY_DATA LR=3e-4 STOP="--stop-at 2670" \
             short_train hicl_bicl runs/stage2 18000 --init-from "$STAGE1"
-        "$BIN/python" -m elgar_phys.model.checkpoint export runs/stage2/checkpoints/step_0002670 \
+        "$BIN/elgar-phys" checkpoint export runs/stage2/checkpoints/step_0002670 \
             "$STAGE2"
         ;;
     stage3)
@@ -194,7 +194,7 @@ case "${1:-}" in
         TRAIN_DATA=$STAGE7_DATA LR=3e-4 \
             short_train hicl_bicl runs/shipped 12000 --init-from "$STAGE6" --w-hand 8 --w-bow 2
         rm -rf elgar_phys/data/default_model
-        "$BIN/python" -m elgar_phys.model.checkpoint export runs/shipped/checkpoints/step_0012000 \
+        "$BIN/elgar-phys" checkpoint export runs/shipped/checkpoints/step_0012000 \
             elgar_phys/data/default_model
         ;;
     data)
@@ -213,7 +213,7 @@ case "${1:-}" in
         # SIGTERM), then resumed with the schedule stretched to 3400 steps (the learning rate
         # jumps to that schedule's value at step 1610, 2.9e-4) and run to its end.
         cpu_train() {
-            OMP_NUM_THREADS=1 "$BIN/python" -m elgar_phys.model.train --data "$CPU_DATA" \
+            OMP_NUM_THREADS=1 "$BIN/elgar-phys" train --data "$CPU_DATA" \
                 --out runs/cpu --config compact256 --ablation hicl_bicl --batch-size 16 \
                 --lr 5e-4 --warmup-steps 60 --ema-decay 0.995 --checkpoint-every 50 \
                 --keep-checkpoints 2 --val-every 100000 --log-every 20 --num-workers 0 \

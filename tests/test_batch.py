@@ -167,3 +167,24 @@ def test_a_run_killed_half_way_resumes_without_redoing_finished_files(checkpoint
     assert skipped == finished
     assert all((out / f"{s}.npz").stat().st_mtime_ns == stamps[s] for s in finished)
     assert all(load_motion(out / f"{w.stem}.npz").num_frames > 0 for w in wavs)
+
+
+def test_a_record_names_the_guidance_and_steps_it_was_sampled_at(checkpoint, tmp_path):
+    """Guidance and steps left to the checkpoint are recorded as its config.json says them, so
+    a record matches the flags of the same values, and a checkpoint that samples otherwise
+    makes the recording again."""
+    import shutil
+
+    from elgar_phys.pipeline.batch import BatchConfig
+    from elgar_phys.pipeline.generate import GenerateConfig
+
+    left_open = BatchConfig(checkpoint=checkpoint).settings()
+    assert (left_open["guidance"], left_open["steps"]) == (1.5, 50)
+    assert left_open == BatchConfig(GenerateConfig(guidance=1.5, steps=50),
+                                    checkpoint=checkpoint).settings()
+    own = shutil.copytree(checkpoint, tmp_path / "own")
+    config = json.loads((own / "config.json").read_text())
+    config["sampling"] = {"guidance": 0.5, "steps": 4}
+    (own / "config.json").write_text(json.dumps(config))
+    settings = BatchConfig(GenerateConfig(steps=2), checkpoint=own).settings()
+    assert (settings["guidance"], settings["steps"]) == (0.5, 2)

@@ -1,4 +1,4 @@
-"""scripts/bench_host.py runs end to end and reports each host-side stage."""
+"""benchmarks/bench_host.py runs end to end and reports each host-side stage."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_host_bench_times_every_stage():
-    out = subprocess.run([sys.executable, str(ROOT / "scripts/bench_host.py"), "--seconds", "1",
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks/bench_host.py"), "--seconds", "1",
                           "--repeats", "1", "--threads", "1"],
                          capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]

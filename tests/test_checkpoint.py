@@ -149,6 +149,44 @@ def test_faults_raise_one_clear_line(tmp_path, fault, message):
     assert message in text and "\n" not in text and len(text) < 300
 
 
+def test_sampling_defaults_are_written_and_read_back(tmp_path):
+    from elgar_phys.model.diffusion import SamplingConfig
+
+    path = _save(tmp_path / "c", _model(), _model())
+    assert json.loads((path / "config.json").read_text())["sampling"] == \
+        SamplingConfig().to_dict() == {"guidance": 1.5, "steps": 50}
+    configs = {"denoiser": _model().config.to_dict(), "diffusion": DiffusionConfig().to_dict(),
+               "sampling": {"guidance": 0.5}}
+    ckpt.save_checkpoint(tmp_path / "d", None, configs, SPEC,
+                         _normalizers(np.random.default_rng(3)),
+                         ema_state=_model().state_dict())
+    assert ckpt.load_checkpoint(tmp_path / "d").sampling == SamplingConfig(0.5, 50)
+    assert ckpt.export_checkpoint(tmp_path / "d", tmp_path / "e") and ckpt.load_checkpoint(
+        tmp_path / "e").sampling == SamplingConfig(0.5, 50)
+
+
+@pytest.mark.parametrize("section, change, message", [
+    ("sampling", {"guidance": -1.0}, "SamplingConfig.guidance must be a number >= 0"),
+    ("sampling", {"guidance": "high"}, "SamplingConfig.guidance must be a number"),
+    ("sampling", {"steps": 0}, "SamplingConfig.steps must be an integer >= 1"),
+    ("sampling", {"steps": 10**9}, "'sampling.steps' must be in"),
+    ("sampling", {"eta": 0.5}, "SamplingConfig: unknown keys ['eta']"),
+    ("denoiser", {"wings": 2}, "DenoiserConfig: unknown keys ['wings']"),
+    ("diffusion", {"schedule_kind": "cosine"}, "DiffusionConfig: unknown keys"),
+    ("feature_spec", {"hop": 160}, "FeatureSpec: unknown keys ['hop']"),
+    ("motion_normalizer", {"median": [0.0]}, "Normalizer: unknown keys ['median']"),
+])
+def test_unusable_config_sections_are_one_clear_line(tmp_path, section, change, message):
+    path = _save(tmp_path / "c", _model(), _model())
+    config = json.loads((path / "config.json").read_text())
+    config[section] = {**config[section], **change}
+    (path / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ckpt.CheckpointError) as err:
+        ckpt.load_checkpoint(path)
+    text = str(err.value)
+    assert message in text and "\n" not in text and len(text) < 300
+
+
 def test_wider_model_in_config_is_a_shape_error(tmp_path):
     path = _save(tmp_path / "c", _model(), _model())
     config = json.loads((path / "config.json").read_text())
@@ -211,3 +249,16 @@ def test_rng_states_round_trip(tmp_path):
     assert np.array_equal(got[2], want[2]) and got[3] == want[3]
     with pytest.raises(ckpt.CheckpointError, match="rank 0"):
         ckpt.load_rank_rng(tmp_path, 0)
+
+
+def test_the_command_exports_and_refuses_what_is_not_a_checkpoint(tmp_path, capsys):
+    from elgar_phys.cli import main
+
+    _save(tmp_path / "run", _model("compact", seed=0), _model("compact", seed=1))
+    assert main(["checkpoint", "export", str(tmp_path / "run"), str(tmp_path / "ship")]) == 0
+    assert sorted(p.name for p in (tmp_path / "ship").iterdir()) == ["config.json",
+                                                                    "ema.safetensors"]
+    (tmp_path / "empty").mkdir()
+    assert main(["checkpoint", "export", str(tmp_path / "empty"), str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "elgar-phys: error:" in err

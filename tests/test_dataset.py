@@ -11,9 +11,10 @@ import pytest
 import torch
 
 from elgar_phys.audio.features import FeatureSpec
-from elgar_phys.model.windows import DatasetError, WindowDataset, load_stats, window_starts
+from elgar_phys.model.windows import WindowDataset, load_stats, window_starts
 from elgar_phys.motion.file import load_motion, to_model_vector
 from elgar_phys.synth.dataset import BuildConfig, build_dataset, split_of
+from elgar_phys.synth.manifest import DatasetError
 from elgar_phys.synth.performer import PerformerConfig
 
 CLIP_S = 2.0

@@ -159,8 +159,72 @@ def test_demo_generation_writes_the_plain_and_the_refined_sample(tmp_path, capsy
 
 
 def test_the_cli_and_the_library_sample_at_one_guidance_weight():
+    """Neither the flags nor GenerateConfig fix the weight and the steps: both leave them to
+    the checkpoint, and the shipped one's config.json says the values it has always been
+    sampled at (the published figures')."""
+    import json
+
     from elgar_phys.cli import build_parser
-    from elgar_phys.model.diffusion import GUIDANCE
+    from elgar_phys.model.checkpoint import load_checkpoint
+    from elgar_phys.model.diffusion import DDIM_STEPS, GUIDANCE
 
     args = build_parser().parse_args(["generate", "-o", "motion.npz"])
-    assert args.guidance == gen.GenerateConfig().guidance == GUIDANCE
+    assert args.guidance is None and args.steps is None
+    assert gen.GenerateConfig().guidance is None and gen.GenerateConfig().steps is None
+    shipped = gen.default_model_dir()
+    if not (shipped / "config.json").is_file():
+        pytest.skip("no shipped model")
+    saved = json.loads((shipped / "config.json").read_text())["sampling"]
+    assert saved == {"guidance": GUIDANCE, "steps": DDIM_STEPS} == {"guidance": 1.5, "steps": 50}
+    config = gen.GenerateConfig(guidance=args.guidance, steps=args.steps).for_model(
+        load_checkpoint(shipped))
+    assert (config.guidance, config.steps) == (saved["guidance"], saved["steps"])
+
+
+def _with_sampling(src, dst, sampling):
+    """A copy of checkpoint `src` whose config.json has `sampling` (None: no such section,
+    as a checkpoint written before it)."""
+    import json
+    import shutil
+
+    shutil.copytree(src, dst)
+    config = json.loads((dst / "config.json").read_text())
+    config.pop("sampling", None)
+    if sampling is not None:
+        config["sampling"] = sampling
+    (dst / "config.json").write_text(json.dumps(config))
+    return dst
+
+
+def test_the_checkpoints_sampling_section_is_the_default_of_generate(checkpoint, tmp_path,
+                                                                     capsys):
+    from elgar_phys.model.checkpoint import load_checkpoint
+    from elgar_phys.model.diffusion import SamplingConfig
+
+    assert load_checkpoint(checkpoint).sampling == SamplingConfig()  # what training writes
+    own = _with_sampling(checkpoint, tmp_path / "own", {"guidance": 0.25, "steps": 3})
+    model = load_checkpoint(own)
+    assert model.sampling == SamplingConfig(guidance=0.25, steps=3)
+    config = gen.GenerateConfig().for_model(model)
+    assert (config.guidance, config.steps) == (0.25, 3)
+    given = gen.GenerateConfig(guidance=2.0).for_model(model)  # a value given wins
+    assert (given.guidance, given.steps) == (2.0, 3)
+    # The sampler runs at them: the library's default sample is the one at w 0.25, 3 steps,
+    # and so is the command's.
+    feats = _features(40, 196.0)
+    default = gen.generate(features=feats, checkpoint=own)
+    assert np.array_equal(default.poses,
+                          gen.generate(features=feats, checkpoint=own, guidance=0.25,
+                                       steps=3).poses)
+    assert not np.allclose(default.poses, gen.generate(features=feats, checkpoint=own,
+                                                       guidance=1.5, steps=3).poses)
+    np.save(tmp_path / "f.npy", feats)
+    out = tmp_path / "m.npz"
+    assert main(["generate", "--features", str(tmp_path / "f.npy"), "--checkpoint", str(own),
+                 "-o", str(out), "--no-check"]) == 0
+    capsys.readouterr()
+    assert np.allclose(load_motion(out).poses, default.poses, atol=1e-6)
+    # A checkpoint written before the section samples as it always did.
+    old = load_checkpoint(_with_sampling(checkpoint, tmp_path / "old", None))
+    assert old.sampling == SamplingConfig() and (SamplingConfig().guidance, SamplingConfig(
+        ).steps) == (1.5, 50)

@@ -203,12 +203,12 @@ def test_guided_then_projected(model):
 
 
 @pytest.mark.parametrize("kw, message", [
-    ({"strength": -1.0}, "--guide-strength"),
-    ({"strength": float("nan")}, "--guide-strength"),
-    ({"schedule": "exponential"}, "--guide-schedule"),
-    ({"start": 0.0}, "--guide-start"),
-    ({"max_norm": 0.0}, "--guide-max-norm"),
-    ({"every": 0}, "--guide-every"),
+    ({"strength": -1.0}, "GuidanceConfig.strength"),
+    ({"strength": float("nan")}, "GuidanceConfig.strength"),
+    ({"schedule": "exponential"}, "GuidanceConfig.schedule"),
+    ({"start": 0.0}, "GuidanceConfig.start"),
+    ({"max_norm": 0.0}, "GuidanceConfig.max_norm"),
+    ({"every": 0}, "GuidanceConfig.every"),
 ])
 def test_bad_guidance_settings_are_usage_errors(kw, message):
     with pytest.raises(UsageError, match=message):

@@ -52,7 +52,8 @@ def test_segment_segment_distance_special_cases():
     assert d == pytest.approx(0.003)
     # Parallel and overlapping, parallel and collinear with a gap.
     off = np.array([0.0, 0.0, 0.02])
-    assert distance.segment_segment_distance(x0, x1, x0 + off + 0.5, x1 + off) == pytest.approx(0.02)
+    d = distance.segment_segment_distance(x0, x1, x0 + off + 0.5, x1 + off)
+    assert d == pytest.approx(0.02)
     assert distance.segment_segment_distance(x0, x1, x1 + [0.5, 0, 0], x1 + [2.0, 0, 0]) == \
         pytest.approx(0.5)
     # Closest points beyond an end: T shape whose stem stops short of the bar.

@@ -20,7 +20,7 @@ from elgar_phys.capture.normalize import (
 from elgar_phys.check import metrics
 from elgar_phys.check.measure import position_metrics
 from elgar_phys.cli import main
-from elgar_phys.core import pitch
+from elgar_phys.core.pitch import cents
 from elgar_phys.errors import UsageError
 from elgar_phys.geometry import distance, skeleton
 from elgar_phys.geometry.cello import default_cello
@@ -110,7 +110,7 @@ def test_string_relative_transfer_keeps_fraction_and_offset():
     want = GEOM.stop_point(s, u) + offset
     assert np.linalg.norm(out - want) < 2e-4
     pitch = GEOM.implied_pitch(s, out)
-    assert abs(pitch.cents(pitch, GEOM.open_pitch_hz[s] / u)) < 3.0
+    assert abs(cents(pitch, GEOM.open_pitch_hz[s] / u)) < 3.0
     # Identical strings: nothing moves.
     same = np.stack([GEOM.nut, GEOM.bridge], 1)[None]
     pts = rng.normal(scale=0.05, size=(1, 7, 3)) + GEOM.string_origin
@@ -149,7 +149,7 @@ def test_cli_normalize_writes_a_motion_and_rejects_bad_input(tmp_path, demo, cap
                  "--iterations", "5", "5"]) == 0
     m = load_motion(out)
     assert m.audio_sha256 is not None and len(m.f0) == 8
-    assert abs(pitch.cents(np.median(m.f0[m.f0 > 0]), 220.0)) < 20
+    assert abs(cents(np.median(m.f0[m.f0 > 0]), 220.0)) < 20
     capsys.readouterr()
     np.save(tmp_path / "bad.npy", np.zeros((4, 155, 2)))
     assert main(["normalize", str(tmp_path / "bad.npy"), "-o", str(out)]) == 2
@@ -171,14 +171,14 @@ def test_real_capture_keeps_its_stops(spd_dir):
     args = (GEOM.nut, GEOM.bridge, GEOM.open_pitch_hz)
     ours, _ = metrics.implied_pitch(tips, *args)
     theirs, _ = metrics.implied_pitch(raw, *args)
-    same = (np.isnan(ours) & np.isnan(theirs)) | (np.abs(pitch.cents(ours, theirs)) <= 50)
+    same = (np.isnan(ours) & np.isnan(theirs)) | (np.abs(cents(ours, theirs)) <= 50)
     assert same.mean() >= 0.9
     assert result.residual_mm["left fingertips"] < 2.0
 
 
 def _hand_depth_mm(motion) -> float:
     """Deepest reach (mm) of the left-hand capsules into the cello, by exact SDF queries."""
-    from elgar_phys.synth.seated_pose import BodySamples, cello_sdf
+    from elgar_phys.physics.ik import BodySamples, cello_sdf
 
     _, fk = motion_positions(motion)
     samples = BodySamples.of(skeleton.rest_joints(motion.betas),

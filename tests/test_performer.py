@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from elgar_phys.check import metrics
+from elgar_phys.core.pitch import cents
 from elgar_phys.geometry import distance, skeleton
 from elgar_phys.geometry.bow import BowGeometry, bow_plane
 from elgar_phys.geometry.cello import default_cello
@@ -85,12 +86,12 @@ def test_implied_pitch_matches_every_stopped_frame(played):
                                           g.open_pitch_hz)
     stopped = targets.stopped
     want = g.open_pitch_hz[targets.stop_string[stopped]] / targets.stop_fraction[stopped]
-    assert np.all(np.abs(pitch.cents(pitch[stopped], want)) <= 50.0)
+    assert np.all(np.abs(cents(pitch[stopped], want)) <= 50.0)
     np.testing.assert_array_equal(string[stopped], targets.stop_string[stopped])
     played_hz = metrics.played_pitch(fk.fingertips[:, :5].numpy(), targets.bow_string, g.nut,
                                      g.bridge, g.open_pitch_hz)
     f0 = g.open_pitch_hz[targets.bow_string] / np.where(stopped, targets.stop_fraction, 1.0)
-    assert np.all(np.abs(pitch.cents(played_hz, f0)) <= 50.0)
+    assert np.all(np.abs(cents(played_hz, f0)) <= 50.0)
 
 
 def test_higher_fingers_hover_well_clear_of_the_touch_band(played):

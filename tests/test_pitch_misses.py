@@ -1,4 +1,4 @@
-"""scripts/pitch_misses.py: each kind of implied-pitch miss is told apart on planted frames."""
+"""experiments/pitch_misses.py: each kind of implied-pitch miss is told apart on planted frames."""
 
 from __future__ import annotations
 

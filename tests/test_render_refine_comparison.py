@@ -1,4 +1,4 @@
-"""scripts/render_refine_comparison.py: which frame it picks, and that every part the check can
+"""experiments/render_refine_comparison.py: which frame it picks, and that every part the check can
 name is a geom of the MuJoCo scene it recolours."""
 
 from __future__ import annotations

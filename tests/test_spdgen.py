@@ -12,7 +12,7 @@ from elgar_phys.capture.spdgen import read_hdf5_pieces, spd6d_to_ours, spdgen_wi
 from elgar_phys.geometry import skeleton
 from elgar_phys.geometry.cello import default_cello
 from elgar_phys.geometry.rotations import axis_angle_to_matrix, axis_angle_to_rot6d
-from elgar_phys.model.windows import DatasetError
+from elgar_phys.synth.manifest import DatasetError
 
 T = 200
 

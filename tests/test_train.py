@@ -91,7 +91,7 @@ def test_stop_and_resume_equals_an_uninterrupted_run(data, tmp_path):
 def test_resume_after_sigkill_equals_an_uninterrupted_run(data, tmp_path):
     """A real kill, the moment the first checkpoint lands: the run continues exactly."""
     config = _config(data, tmp_path / "killed", steps=12, checkpoint_every=2, val_every=100)
-    argv = [sys.executable, "-m", "elgar_phys.model.train", "--data", str(data), "--out",
+    argv = [sys.executable, "-m", "elgar_phys.cli", "train", "--data", str(data), "--out",
             str(config.out), "--config", "tiny", "--dropout", "0.1", "--batch-size", "4",
             "--steps", "12", "--warmup-steps", "2", "--checkpoint-every", "2", "--val-every",
             "100", "--log-every", "1", "--window", "30", "--hop", "15", "--num-workers", "0",
@@ -208,7 +208,7 @@ def test_init_stats_keep_the_initial_models_normalisation(data, tmp_path):
         want = shifted[key].to_dict()
         assert ckpt.read_config(kept.final)[name] == want
         assert ckpt.read_config(own.final)[name] != want  # the set's own statistics
-    with pytest.raises(UsageError, match="init-from"):
+    with pytest.raises(UsageError, match="TrainConfig.init_stats needs TrainConfig.init_from"):
         train(_config(data, tmp_path / "d", steps=1, init_stats=True))
 
 
@@ -264,7 +264,7 @@ def test_ablation_presets_and_overrides():
     none = loss_weights_for(TrainConfig(ablation="no_icl"))
     assert none.hand == 0 and none.bow == 0 and none.simple == full.simple
     assert loss_weights_for(TrainConfig(ablation="no_icl", w_bow=0.3)).bow == 0.3
-    with pytest.raises(UsageError, match="--ablation"):
+    with pytest.raises(UsageError, match="TrainConfig.ablation"):
         TrainConfig(ablation="bicl")
 
 
@@ -316,8 +316,22 @@ def test_cli_train_bad_input_exits_2(tmp_path, capsys, data):
     assert code == 2 and "unknown denoiser config" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["--ema-decay", "1"], "--ema-decay must be in [0, 1)"),
+    (["--batch-size", "0"], "--batch-size must be at least 1"),
+    (["--aug-gain-db", "-1"], "--aug-gain-db must be finite and >= 0"),
+    (["--init-stats"], "--init-stats needs --init-from"),
+])
+def test_cli_train_errors_name_the_flags(tmp_path, capsys, data, argv, message):
+    """The library names TrainConfig's fields; the command says them as its flags."""
+    code = main(["train", "--data", str(data), "--out", str(tmp_path / "r"), "--config", "tiny",
+                 "--steps", "1", "--no-progress", *argv])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and message in err and "TrainConfig" not in err and "\n" not in err
+
+
 def test_set_loss_script_measures_a_checkpoint_on_a_set(data, tmp_path):
-    """scripts/set_loss.py: the losses of a run's export on a set, with its own statistics and
+    """experiments/set_loss.py: the losses of a run's export on a set, with its own statistics and
     weights, the same on every call (fixed noise), and higher on a set it was not trained on."""
     script = load_script("set_loss")
     run = train(_config(data, tmp_path / "run", steps=30, lr=3e-3, val_every=100))
@@ -332,7 +346,7 @@ def test_set_loss_script_measures_a_checkpoint_on_a_set(data, tmp_path):
 
 
 def test_window_pitch_script_samples_every_window_of_a_set(data, tmp_path):
-    """scripts/window_pitch.py: validation's sampled figures over every non-overlapping window
+    """experiments/window_pitch.py: validation's sampled figures over every non-overlapping window
     of all splits (6 clips of 60 frames, windows of 30: 12)."""
     run = train(_config(data, tmp_path / "run", steps=2, val_every=100))
     n, metrics = load_script("window_pitch").window_metrics(run.final, data, steps=2)
@@ -342,7 +356,7 @@ def test_window_pitch_script_samples_every_window_of_a_set(data, tmp_path):
 
 
 def test_bench_train_script_times_the_steady_steps(tmp_path, capsys, monkeypatch):
-    """scripts/bench_train.py: the rate leaves the first (compiling) steps out and counts
+    """benchmarks/bench_train.py: the rate leaves the first (compiling) steps out and counts
     the loader's wait; one mode end to end on a set of 150-frame windows."""
     script = load_script("bench_train")
     log = tmp_path / "log.jsonl"

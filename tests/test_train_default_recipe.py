@@ -32,7 +32,7 @@ def test_the_stage7_set_is_the_2_hour_seed_10_build_on_one_gpu(tmp_path):
 
 def test_stage6_fine_tunes_stage5_with_hand_8_and_bow_2(tmp_path):
     line = " ".join(recipe_argv(tmp_path, "stage6"))
-    assert line.startswith("python -m elgar_phys.model.train --data data/synth1h_stage6 ")
+    assert line.startswith("elgar-phys train --data data/synth1h_stage6 ")
     for part in ("--steps 7000", "--lr 3e-4", "--init-from runs/stage5/final", "--w-hand 8",
                  "--w-bow 2", "--ablation hicl_bicl", "--config compact"):
         assert part in line

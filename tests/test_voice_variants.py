@@ -14,7 +14,8 @@ from elgar_phys.audio.features import FeatureSpec
 from elgar_phys.errors import UsageError
 from elgar_phys.model.augment import NEPER_PER_DB, AugmentConfig, augment_features
 from elgar_phys.model.train import TrainConfig, train
-from elgar_phys.model.windows import WindowDataset, load_manifest
+from elgar_phys.model.windows import WindowDataset
+from elgar_phys.synth.manifest import load_manifest
 from elgar_phys.synth.variants import VARIANTS_FILE, VariantConfig, clip_voices, merge_variants
 
 torch.set_num_threads(1)

@@ -63,7 +63,7 @@ class PitchConfig:
     confidence_filter: int = 3  # median-filter width (frames) for the confidence; 1 = none
     silence_db: float = -60.0  # frames quieter than this (RMS, dBFS) are unvoiced
     # CREPE frames per forward pass; None: 64 on the CPU, whose caches make 64 faster than 512
-    # with the same activations (1.1x at 10 s, 1.2x at 60 s: scripts/bench_f0.py --batch-sizes),
+    # with the same activations (1.1x at 10 s, 1.2x at 60 s: benchmarks/bench_f0.py --batch-sizes),
     # 512 on a GPU.
     batch_size: int | None = None
     device: str = "cpu"

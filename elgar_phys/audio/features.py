@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, replace
 from fractions import Fraction
 from functools import lru_cache
 
 import numpy as np
+
+from elgar_phys.core.config import ConfigDict
 
 FEATURE_VERSION = 2  # what new datasets and checkpoints get
 SUPPORTED_FEATURE_VERSIONS = (1, 2)  # 1: no polarity columns (the model shipped before)
@@ -38,8 +40,10 @@ class FeatureError(ValueError):
 
 
 @dataclass(frozen=True)
-class FeatureSpec:
-    """How features are made; stored in checkpoints and dataset manifests (to_dict)."""
+class FeatureSpec(ConfigDict):
+    """How features are made; stored in checkpoints and dataset manifests (to_dict). A spec read
+    back (from_dict) refuses keys it does not know, and __post_init__ versions this code does
+    not compute."""
 
     version: int = FEATURE_VERSION
     kind: str = "audio"  # "audio": computed here; "precomputed": loaded (T, D) arrays
@@ -101,16 +105,6 @@ class FeatureSpec:
             return False
         slices = newer.slices()
         return all(slices.get(name) == cols for name, cols in self.slices().items())
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> FeatureSpec:
-        """A checkpoint's or manifest's spec; unknown keys are dropped, and __post_init__
-        refuses versions this code does not compute."""
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in known})
 
 
 # ---------------------------------------------------------------------------------------------

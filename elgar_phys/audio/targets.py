@@ -78,7 +78,7 @@ def targets_from_f0(f0_hz: np.ndarray, voiced: np.ndarray | None = None,
 
 # Voiced frames below this tracker confidence are unsure: marked, and left out of the pitch
 # targets (so of every pitch figure) rather than guessed; chosen on the training fonts' études
-# (scripts/pitch_certainty.py).
+# (experiments/pitch_certainty.py).
 UNSURE_BELOW = 0.7
 
 

@@ -1,1 +1,3 @@
-"""Real captured performances brought into the project's frames: SPD keypoints, normalisation, SPD-GEN."""
+"""Real captured performances in the project's frames: SPD keypoints, normalisation into a
+motion, and the SPD-GEN release.
+"""

@@ -18,7 +18,7 @@
    the captured bow crosses its string (toward the captured tip when it is off the strings).
 
 The IK pieces (rotation deltas on a base pose, joint priors, robust smoothness) are the
-performer's.
+performer's, from `elgar_phys.physics.ik`.
 """
 
 from __future__ import annotations
@@ -47,20 +47,12 @@ from elgar_phys.errors import UsageError
 from elgar_phys.geometry import distance, skeleton
 from elgar_phys.geometry.bow import BowGeometry
 from elgar_phys.geometry.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.distance import point_segment_distance_torch
 from elgar_phys.geometry.kinematics import BodyModel, FKResult
 from elgar_phys.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from elgar_phys.motion.file import Motion
-from elgar_phys.synth.performer import _point_segment_distance, _smooth
-from elgar_phys.synth.seated_pose import (
-    BodySamples,
-    LinearizedSDF,
-    apply_deltas,
-    authored_pose,
-    flush_subnormals,
-    hinge_mm,
-    identity_6d,
-    joint_prior_cost,
-)
+from elgar_phys.physics import ik
+from elgar_phys.synth.seated_pose import authored_pose
 
 JI = skeleton.JOINT_INDEX
 MM = 1000.0
@@ -335,7 +327,7 @@ class _Fit:
         cfg, w = self.cfg, self.cfg.weights
         T = self.base.shape[0]
         like = dict(dtype=cfg.dtype, device=self.base.device)
-        delta = identity_6d((T, len(self.joints)), cfg.dtype).to(**like).requires_grad_(True)
+        delta = ik.identity_6d((T, len(self.joints)), cfg.dtype).to(**like).requires_grad_(True)
         opt = torch.optim.Adam([delta], lr=cfg.lr)
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(iterations, 1), cfg.lr_final)
         rest = self.model.joints_rest_np
@@ -351,27 +343,27 @@ class _Fit:
                   ([j for j in self.joints if j not in hand and j not in SLOW_JOINTS], 1.0)]
         groups = [(j, scale) for j, scale in groups if j]
 
-        def smooth(x: torch.Tensor, scale: float) -> torch.Tensor:
-            return scale * _smooth(x, w.velocity, w.acceleration, w.smooth_scale_mm)
+        def smoothness(x: torch.Tensor, scale: float) -> torch.Tensor:
+            return scale * ik.smooth(x, w.velocity, w.acceleration, w.smooth_scale_mm)
 
         for it in range(iterations):
             opt.zero_grad()
-            local = apply_deltas(self.base, delta, self.joints)
+            local = ik.apply_deltas(self.base, delta, self.joints)
             fk, pts = self.points(local)
             err = ((pts[:, self.index] - self.targets) * MM) ** 2
             cost = (self.weight * err.sum(-1)).sum()
-            cost = cost + smooth(pts[:, ~finger_pts] * MM, 1.0)
-            cost = cost + smooth(pts[:, finger_pts] * MM, w.finger_smooth)
+            cost = cost + smoothness(pts[:, ~finger_pts] * MM, 1.0)
+            cost = cost + smoothness(pts[:, finger_pts] * MM, w.finger_smooth)
             for joints, scale in groups:
-                cost = cost + smooth(local[:, joints] * 100.0, scale)
-            cost = cost + w.prior * joint_prior_cost(self.base, local, self.joints, rest)
+                cost = cost + smoothness(local[:, joints] * 100.0, scale)
+            cost = cost + w.prior * ik.joint_prior_cost(self.base, local, self.joints, rest)
             for term in extra:
                 cost = cost + term(fk, pts, it)
             cost.backward()
             opt.step()
             sched.step()
         with torch.no_grad():
-            return apply_deltas(self.base, delta, self.joints)
+            return ik.apply_deltas(self.base, delta, self.joints)
 
 
 class _Penetration:
@@ -380,7 +372,7 @@ class _Penetration:
 
     def __init__(self, model: BodyModel, geom: CelloGeometry, cfg: NormalizeConfig, keep,
                  weight: float):
-        self.samples = BodySamples.of(model.joints_rest_np, keep)
+        self.samples = ik.BodySamples.of(model.joints_rest_np, keep)
         like = dict(dtype=cfg.dtype, device=model.device)
         self.radius = torch.as_tensor(self.samples.radius, **like)
         pads = self.samples.mask(lambda n: n in {f"left_{f}3" for f in
@@ -388,13 +380,13 @@ class _Penetration:
         self.margin = torch.as_tensor(np.where(pads, -cfg.pad_sink_m, cfg.collision_margin_m),
                                       **like)
         reach = float(self.samples.radius.max()) + 0.05
-        self.sdf = LinearizedSDF(geom, reach)
+        self.sdf = ik.LinearizedSDF.cello(geom, reach)
         self.cfg, self.weight = cfg, weight
 
     def __call__(self, fk: FKResult, pts: torch.Tensor, it: int) -> torch.Tensor:
         world = self.samples.world(fk)
         dist = self.sdf(world, refresh=it % self.cfg.sdf_refresh == 0)
-        return self.weight * hinge_mm(dist - self.radius - self.margin).sum()
+        return self.weight * ik.hinge_mm(dist - self.radius - self.margin).sum()
 
 
 class _TouchBand:
@@ -418,22 +410,22 @@ class _TouchBand:
         self.weight = cfg.weights.touch_band
 
     def __call__(self, fk: FKResult, pts: torch.Tensor, it: int) -> torch.Tensor:
-        d = _point_segment_distance(pts[:, self.index, None], self.nut, self.bridge)
-        return self.weight * ((hinge_mm(self.hi - d) * self.on).sum()
-                              + (hinge_mm(d - self.lo) * self.off).sum())
+        d = point_segment_distance_torch(pts[:, self.index, None], self.nut, self.bridge)
+        return self.weight * ((ik.hinge_mm(self.hi - d) * self.on).sum()
+                              + (ik.hinge_mm(d - self.lo) * self.off).sum())
 
 
 class _FloorCost:
     """Foot capsules above the floor (z = 0)."""
 
     def __init__(self, model: BodyModel, cfg: NormalizeConfig):
-        self.samples = BodySamples.of(model.joints_rest_np, lambda n, g: g == "foot")
+        self.samples = ik.BodySamples.of(model.joints_rest_np, lambda n, g: g == "foot")
         self.radius = torch.as_tensor(self.samples.radius, dtype=cfg.dtype, device=model.device)
         self.weight = cfg.weights.penetration
 
     def __call__(self, fk: FKResult, pts: torch.Tensor, it: int) -> torch.Tensor:
         z = self.samples.world(fk)[..., 2]
-        return self.weight * hinge_mm(z - self.radius).sum()
+        return self.weight * ik.hinge_mm(z - self.radius).sum()
 
 
 def _target_tensors(kp: np.ndarray, pairs: list[tuple[int, int, float]], cfg: NormalizeConfig
@@ -492,7 +484,7 @@ def normalize_capture(kp_mm: np.ndarray, config: NormalizeConfig | None = None,
     cfg = config or NormalizeConfig()
     validate_capture(np.asarray(kp_mm))
     threads = 1 if torch.device(cfg.device).type == "cpu" else torch.get_num_threads()
-    with flush_subnormals(), torch_threads(threads):
+    with ik.flush_subnormals(), torch_threads(threads):
         return _normalize(np.asarray(kp_mm, dtype=np.float64), cfg, f0, audio_sha256)
 
 

@@ -38,7 +38,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from elgar_phys.model.windows import ClipArrays, DatasetError, cut_window, window_starts
+from elgar_phys.model.windows import ClipArrays, cut_window, window_starts
+from elgar_phys.synth.manifest import DatasetError
 
 SPD_STRING_TO_OURS = np.array([3, 2, 1, 0])  # SPD-GEN 0 A, 1 D, 2 G, 3 C -> 0 C .. 3 A
 KEYS = ("body", "lh_pose", "rh_pose", "bow", "cp_info", "used_finger")

@@ -21,7 +21,8 @@ from elgar_phys.motion.file import Motion
 class VerdictConfig:
     with_mujoco: bool = True
     pitch_model: str = "full"  # the check's tracker: torchcrepe "full" or "tiny"
-    unsure_below: float | None = UNSURE_BELOW  # see elgar_phys.audio.targets; None: all frames count
+    # See elgar_phys.audio.targets; None: all frames count.
+    unsure_below: float | None = UNSURE_BELOW
 
 
 def check_against(motion: Motion, audio: str | Path | None = None,

@@ -1,8 +1,11 @@
-"""What the subcommands share: reading a motion argument, checking output and audio paths."""
+"""What the subcommands share: reading a motion argument, checking output and audio paths,
+naming the library's config fields by their flags."""
 
 from __future__ import annotations
 
 import argparse
+import re
+from collections.abc import Mapping
 from pathlib import Path
 
 from elgar_phys.core.inputs import regular_file
@@ -59,6 +62,21 @@ def smplx_dir(args: argparse.Namespace) -> str | None:
     except ImportError:
         raise UsageError("--smplx-model needs the smplx package: pip install smplx") from None
     return str(d)
+
+
+def flag_message(text: str, flag_names: Mapping[str, str]) -> str:
+    """A library message with each config field it names (e.g. `GenerateConfig.steps`) said as
+    the command line's flag (`--steps`): the library knows its fields, only the command knows
+    its flags. Longer names first, and whole names only, so `TrainConfig.steps` does not
+    rewrite the front of `TrainConfig.steps_x`."""
+    for name in sorted(flag_names, key=len, reverse=True):
+        text = re.sub(rf"(?<![\w.]){re.escape(name)}(?!\w)", flag_names[name], text)
+    return text
+
+
+def flag_error(err: Exception, flag_names: Mapping[str, str]) -> UsageError:
+    """The UsageError the command raises for a library error: its message in flags."""
+    return UsageError(flag_message(str(err), flag_names))
 
 
 def one_line(text: str) -> str:

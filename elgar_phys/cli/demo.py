@@ -1,4 +1,5 @@
-"""`elgar-phys demo`: the built-in performance checked and rendered, then the shipped model on the demo recording."""
+"""`elgar-phys demo`: the built-in performance checked and rendered, then the shipped model on
+the demo recording."""
 
 from __future__ import annotations
 

@@ -56,6 +56,7 @@ def _outputs(args: argparse.Namespace) -> list[Path]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from elgar_phys.cli._arguments import flag_error
     from elgar_phys.export import ExportError, ExportOptions, write_export
     from elgar_phys.motion.file import load_motion
 
@@ -67,10 +68,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             written = write_export(motion, out, options)
         except ExportError as err:
-            message = str(err)
-            for field, flag in FLAG_NAMES.items():
-                message = message.replace(field, flag)
-            raise UsageError(message) from None
+            raise flag_error(err, FLAG_NAMES) from None
         except ModuleNotFoundError as err:  # an optional writer's library is not installed
             raise UsageError(f"{out.name}: needs the `{err.name}` package "
                              "(pip install 'elgar-phys[export]')") from None

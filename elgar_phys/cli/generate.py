@@ -8,6 +8,16 @@ from pathlib import Path
 
 from elgar_phys.errors import UsageError
 
+_GUIDE_FLAGS = {"guide_strength": "strength", "guide_schedule": "schedule",
+                "guide_start": "start", "guide_every": "every", "guide_max_norm": "max_norm"}
+# The config fields this command sets, as its flags name them, for the library's messages.
+FLAG_NAMES = {"GenerateConfig.seed": "--seed", "GenerateConfig.guidance": "--guidance",
+              "GenerateConfig.steps": "--steps", "GenerateConfig.device": "--device",
+              "GenerateConfig.precision": "--precision",
+              "GenerateConfig.refine_steps": "--refine-steps",
+              **{f"GuidanceConfig.{field}": "--" + flag.replace("_", "-")
+                 for flag, field in _GUIDE_FLAGS.items()}}
+
 
 def _run(args: argparse.Namespace) -> int:
     from elgar_phys.motion.file import save_motion
@@ -35,11 +45,9 @@ def _run(args: argparse.Namespace) -> int:
             raise UsageError("--json writes the check's report: it contradicts --no-check")
         if Path(args.json).is_dir() or not Path(args.json).parent.is_dir():
             raise UsageError(f"{args.json}: not a file name in an existing folder")
-    from elgar_phys.pipeline.generate import GenerateConfig, generate_detailed
+    from elgar_phys.pipeline.generate import generate_detailed
 
-    config = GenerateConfig(seed=args.seed, guidance=args.guidance, steps=args.steps,
-                            device=args.device, precision=args.precision,
-                            **_refine_options(args))
+    config = _generate_config(args)
     checkpoint = resolve_checkpoint(args.checkpoint, args.config)
     from elgar_phys.core.log import StageBars
 
@@ -80,7 +88,7 @@ def _run_batch(args: argparse.Namespace) -> int:
 
     from elgar_phys.core.log import StageBars
     from elgar_phys.pipeline.batch import BatchConfig, batch_inputs, run_batch, write_summary
-    from elgar_phys.pipeline.generate import GenerateConfig, resolve_checkpoint
+    from elgar_phys.pipeline.generate import resolve_checkpoint
 
     out = Path(args.output)
     for flag, given in (("--features", args.features), ("--json", args.json)):
@@ -94,9 +102,7 @@ def _run_batch(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise UsageError("--jobs must be at least 1")
     recordings = batch_inputs(args.audio)
-    generate = GenerateConfig(seed=args.seed, guidance=args.guidance, steps=args.steps,
-                              device=args.device, precision=args.precision,
-                              **_refine_options(args))
+    generate = _generate_config(args)
     checkpoint = resolve_checkpoint(args.checkpoint, args.config)
     config = BatchConfig(generate=generate, checkpoint=checkpoint, refine=args.refine,
                          check=not args.no_check, with_mujoco=not args.no_mujoco,
@@ -186,8 +192,29 @@ def _warn_line(line: str) -> None:
     print(line, file=sys.stderr)
 
 
-_GUIDE_FLAGS = {"guide_strength": "strength", "guide_schedule": "schedule",
-                "guide_start": "start", "guide_every": "every", "guide_max_norm": "max_norm"}
+def _generate_config(args: argparse.Namespace):
+    """The GenerateConfig of the flags; its errors name the flags. Guidance and steps left
+    out stay None: the checkpoint's."""
+    from elgar_phys.cli._arguments import flag_error
+    from elgar_phys.pipeline.generate import GenerateConfig
+
+    try:
+        return GenerateConfig(seed=args.seed, guidance=args.guidance, steps=args.steps,
+                              device=args.device, precision=args.precision,
+                              **_refine_options(args))
+    except ValueError as err:
+        raise flag_error(err, FLAG_NAMES) from None
+
+
+def _shipped_sampling():
+    """The shipped model's SamplingConfig, for the help text (None where it is missing)."""
+    from elgar_phys.model.checkpoint import read_config, sampling_config
+    from elgar_phys.pipeline.generate import default_model_dir
+
+    try:
+        return sampling_config(read_config(default_model_dir()))
+    except ValueError:  # no shipped model, or an unreadable one: generate will say so
+        return None
 
 
 def _refine_options(args: argparse.Namespace) -> dict:
@@ -230,9 +257,13 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--output", type=Path, required=True,
                    help="motion .npz to write (a folder for a batch)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--guidance", type=float, default=GenerateConfig.guidance,
-                   help=f"classifier-free guidance w (default {GenerateConfig.guidance:g})")
-    p.add_argument("--steps", type=int, default=50, help="DDIM steps")
+    shipped = _shipped_sampling()
+    p.add_argument("--guidance", type=float, default=None,
+                   help="classifier-free guidance w (default: the model's, from its config.json"
+                        + (f"; {shipped.guidance:g} for the shipped one)" if shipped else ")"))
+    p.add_argument("--steps", type=int, default=None,
+                   help="DDIM steps (default: the model's, from its config.json"
+                        + (f"; {shipped.steps} for the shipped one)" if shipped else ")"))
     src = p.add_mutually_exclusive_group()
     src.add_argument("--config", default=None,
                      help="named model: default (shipped) or a folder in $ELGAR_PHYS_MODELS")

@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     # A motion that passes as it is comes back untouched (checked before the first step).
     # Tangent-plane SDF costs between the exact queries of each 20-step round: on the shared
     # real sample 43 s, implied pitch 97.0 %, against 68 s and 94.5 % with an exact query at
-    # every step (scripts/refine_reference.py --sdf-mode linear|tape).
+    # every step (experiments/refine_reference.py --sdf-mode linear|tape).
     config = RefineConfig(steps=args.steps, min_steps=0, thresholds=thresholds,
                           objective=ObjectiveConfig(sdf_mode="linear"), progress=True)
     refined, info = refine_motion(motion, targets, config)

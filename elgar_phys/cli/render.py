@@ -17,7 +17,8 @@ from elgar_phys.errors import UsageError
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("render", help="render a motion offscreen to .mp4 (or one frame to .png)")
+    p = subparsers.add_parser("render",
+                              help="render a motion offscreen to .mp4 (or one frame to .png)")
     motion_args(p)
     p.add_argument("-o", "--output", type=Path, required=True)
     p.add_argument("--audio", type=Path, default=None, help="audio to mux into the video")

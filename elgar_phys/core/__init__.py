@@ -1,1 +1,3 @@
-"""What every layer shares: errors' cousins, atomic files, the input door, caches, logging, pitch arithmetic."""
+"""What every layer shares: atomic files, the one door for user files, caches, config
+(de)serialisation, logging, thread counts and pitch arithmetic.
+"""

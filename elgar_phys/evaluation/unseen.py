@@ -37,8 +37,8 @@ class UnseenConfig:
     sample_rate: int = 16000
     fps: float = 30.0
     seed: int = 0  # the sampler's
-    steps: int = 50
-    guidance: float | None = None  # None: the shipped default
+    steps: int | None = None  # None: the checkpoint's
+    guidance: float | None = None  # None: the checkpoint's
     refine: bool = False
     device: str = "cpu"
     role: str = "evaluation"  # or "selection": the training fonts, for choosing a model
@@ -146,7 +146,6 @@ def run_piece(piece: Piece, model, config: UnseenConfig,
               pitch_config=None) -> dict:
     """Generate from the piece's recording (through a file, as a user would) and score it."""
     from elgar_phys.audio.f0 import PitchConfig, estimate_f0
-    from elgar_phys.model.diffusion import GUIDANCE
     from elgar_phys.pipeline.generate import f0_from_features, generate, input_features
     from elgar_phys.synth.sound import write_wav
 
@@ -157,7 +156,7 @@ def run_piece(piece: Piece, model, config: UnseenConfig,
         path = write_wav(Path(tmp) / f"{piece.etude}.wav", piece.audio, piece.sample_rate)
         features = input_features(spec, audio=path, device=config.device)
         motion = generate(features=features, checkpoint=model, seed=config.seed,
-                          guidance=GUIDANCE if config.guidance is None else config.guidance,
+                          guidance=config.guidance,
                           steps=config.steps, device=config.device, refine=config.refine,
                           warn=lambda msg: None)
     row = {"etude": piece.etude, "voice": piece.voice, **score_motion(motion, piece)}

@@ -1,4 +1,4 @@
-"""Watertight meshes of the cello's wooden and metal parts, built from `elgar_phys.geometry.cello`."""
+"""Watertight meshes of the cello's wooden and metal parts, built from `geometry.cello`."""
 
 from __future__ import annotations
 

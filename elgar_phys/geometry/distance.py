@@ -1,8 +1,13 @@
-"""The one definition of each distance between points, segments and capsules (numpy)."""
+"""The one definition of each distance between points, segments and capsules.
+
+numpy throughout, and the point–segment distance also in torch (`*_torch`), differentiable, for
+the costs of the IK solves, the physics objective and the training losses.
+"""
 
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 _EPS = 1e-12
 
@@ -66,3 +71,27 @@ def segment_segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray,
     cp = p0 + s[..., None] * (p1 - p0)
     cq = q0 + t[..., None] * (q1 - q0)
     return np.linalg.norm(cp - cq, axis=-1)
+
+
+# ---- torch -----------------------------------------------------------------------------------
+
+
+def point_segment_param_torch(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(...,) `point_segment_param` in torch: u in [0, 1] of the point of segment a→b nearest
+    p, inputs (..., 3) broadcast; 0 where a == b."""
+    d = b - a
+    return (((p - a) * d).sum(-1) / (d * d).sum(-1).clamp_min(_EPS)).clamp(0.0, 1.0)
+
+
+def point_segment_offset_torch(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor
+                               ) -> torch.Tensor:
+    """(..., 3) p minus its nearest point on segment a→b (broadcast): callers that need a
+    gradient-safe norm or the squared distance take it from here."""
+    return p - a - point_segment_param_torch(p, a, b)[..., None] * (b - a)
+
+
+def point_segment_distance_torch(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor
+                                 ) -> torch.Tensor:
+    """(...,) `point_segment_distance` in torch: distance of points p to segments a→b, inputs
+    (..., 3) broadcast; differentiable (torch's norm has a zero gradient at zero distance)."""
+    return point_segment_offset_torch(p, a, b).norm(dim=-1)

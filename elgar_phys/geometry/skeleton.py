@@ -123,7 +123,8 @@ def _smplx_rest_joints(betas: np.ndarray, model_dir: Path) -> np.ndarray:
         import smplx  # type: ignore[import-not-found]
         import torch
     except ImportError as err:
-        raise RuntimeError("--smplx-model needs the `smplx` package: pip install smplx") from err
+        raise RuntimeError("BodyConfig.smplx_model_dir needs the `smplx` package: "
+                           "pip install smplx") from err
     model = smplx.create(str(model_dir), model_type="smplx", gender="neutral", num_betas=10,
                          use_pca=False, flat_hand_mean=True)
     with torch.no_grad():

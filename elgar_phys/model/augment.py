@@ -18,18 +18,19 @@ Everything acts on raw feature rows (log-mel in natural-log power) before normal
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import torch
 
 from elgar_phys.audio.features import FeatureSpec
+from elgar_phys.core.config import ConfigDict
 
 NEPER_PER_DB = math.log(10.0) / 10.0  # log-mel is ln(power): 1 dB of power is this many nepers
 TIMBRE_GROUPS = ("mel", "chroma", "polarity")
 
 
 @dataclass(frozen=True)
-class AugmentConfig:
+class AugmentConfig(ConfigDict):
     """Ranges of the per-window draws; all zero (the default) leaves the features untouched."""
 
     timbre_dropout: float = 0.0  # probability of blanking the timbre-bound columns of a window
@@ -55,14 +56,6 @@ class AugmentConfig:
     def active(self) -> bool:
         return any((self.timbre_dropout, self.gain_db, self.tilt_db, self.eq_db,
                     self.noise_floor_prob))
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> AugmentConfig:
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in known})
 
 
 def _uniform(n: int, half_width: float, g: torch.Generator, device) -> torch.Tensor:

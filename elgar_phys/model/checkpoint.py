@@ -4,7 +4,9 @@ A checkpoint is a folder:
 
     config.json          format tag + version, denoiser / diffusion configs, loss weights,
                          feature spec + FEATURE_VERSION, motion and feature normalisation stats,
-                         training step, data manifest hash, sha256 of every weight file
+                         sampling defaults (CFG guidance weight and DDIM steps that `generate`
+                         uses unless told otherwise), training step, data manifest hash,
+                         sha256 of every weight file
     model.safetensors    the trained weights (absent in a shipped, EMA-only export)
     ema.safetensors      exponential moving average of the weights (what generation uses)
     training_state/      only for exact resume: optimizer.safetensors + state.json (step,
@@ -60,6 +62,11 @@ class LoadedModel:
     config: dict
     path: Path
     weights: str  # "ema" or "model": which file the denoiser holds
+
+    @property
+    def sampling(self):
+        """The checkpoint's sampling defaults (`sampling_config`)."""
+        return sampling_config(self.config)
 
 
 # --- small file helpers ---------------------------------------------------------------------
@@ -125,11 +132,12 @@ def save_checkpoint(directory: str | Path, model: nn.Module | None, config: Mapp
                     dtype: torch.dtype | None = None) -> Path:
     """Write weights and config.json into `directory` (created; files replaced atomically).
 
-    `config` holds the JSON-able "denoiser", "diffusion" and "loss_weights" dicts;
-    `normalizers` the "motion" and "features" `Normalizer`s; `extra` anything else for
-    config.json (training step, data manifest hash, the train config). `ema_state` is the EMA
-    state dict; `dtype` casts floating weights (float16 for the shipped model). `model` may be
-    None for an EMA-only export.
+    `config` holds the JSON-able "denoiser", "diffusion" and "loss_weights" dicts and
+    optionally "sampling" (`SamplingConfig` fields; missing ones get its defaults, which are
+    written too); `normalizers` the "motion" and "features" `Normalizer`s; `extra` anything
+    else for config.json (training step, data manifest hash, the train config). `ema_state` is
+    the EMA state dict; `dtype` casts floating weights (float16 for the shipped model). `model`
+    may be None for an EMA-only export.
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -142,11 +150,14 @@ def save_checkpoint(directory: str | Path, model: nn.Module | None, config: Mapp
         files[EMA_FILE] = sha256_file(directory / EMA_FILE)
     if not files:
         raise ValueError("a checkpoint needs the model weights, the EMA weights or both")
+    from elgar_phys.model.diffusion import SamplingConfig
+
     spec = feature_spec.to_dict() if hasattr(feature_spec, "to_dict") else dict(feature_spec)
+    sampling = SamplingConfig.from_dict(config.get("sampling", {})).to_dict()
     data = {
         "format": FORMAT_TAG, "format_version": FORMAT_VERSION,
         "denoiser": dict(config["denoiser"]), "diffusion": dict(config["diffusion"]),
-        "loss_weights": dict(config.get("loss_weights", {})),
+        "loss_weights": dict(config.get("loss_weights", {})), "sampling": sampling,
         "feature_spec": spec, "feature_version": int(spec.get("version", 1)),
         "motion_normalizer": normalizers["motion"].to_dict(),
         "feature_normalizer": normalizers["features"].to_dict(),
@@ -160,6 +171,14 @@ def save_checkpoint(directory: str | Path, model: nn.Module | None, config: Mapp
     return directory
 
 
+def _read_json(file: Path, what: str):
+    """A JSON file of the checkpoint, its errors said as the checkpoint's."""
+    try:
+        return inputs.read_json(file, what)
+    except InputError as err:
+        raise CheckpointError(str(err)) from None
+
+
 def read_config(path: str | Path) -> dict:
     """config.json of a checkpoint folder, checked for its format tag and version and every
     size it would build (`check_config`) before anything is built from it."""
@@ -171,10 +190,7 @@ def read_config(path: str | Path) -> dict:
     file = path / CONFIG_FILE
     if not file.exists():
         raise CheckpointError(f"{path}: not a checkpoint (no {CONFIG_FILE})")
-    try:
-        data = inputs.read_json(file, "checkpoint config")
-    except InputError as err:
-        raise CheckpointError(str(err)) from None
+    data = _read_json(file, "checkpoint config")
     if not isinstance(data, dict) or data.get("format") != FORMAT_TAG:
         raise CheckpointError(f"{file}: not an elgar-phys checkpoint")
     version = data.get("format_version")
@@ -269,6 +285,15 @@ def check_config(data: dict) -> None:
     num(data["feature_version"], "feature_version", 1, 1000, integer=True)
     for name in ("motion_normalizer", "feature_normalizer"):
         _check_normalizer(_section(data, name), name)
+    if "sampling" in data:
+        from elgar_phys.model.diffusion import SamplingConfig
+
+        section = _section(data, "sampling")
+        try:
+            sampling = SamplingConfig.from_dict(section)
+        except ValueError as err:
+            raise InputError(f"'sampling': {err}") from None
+        num(sampling.steps, "sampling.steps", 1, lim.steps, integer=True)
     dims = {"motion_normalizer": den.get("motion_dim"), "feature_normalizer": den.get("audio_dim")}
     for name, want in dims.items():
         got = len(data[name]["mean"])
@@ -421,17 +446,24 @@ def build_from_config(config: dict, device: str | torch.device = "cpu",
 def diffusion_config_from_dict(d: Mapping[str, Any]):
     from elgar_phys.model.diffusion import DiffusionConfig
 
-    if hasattr(DiffusionConfig, "from_dict"):
-        return DiffusionConfig.from_dict(dict(d))
-    return DiffusionConfig(**dict(d))
+    return DiffusionConfig.from_dict(d)
 
 
 def diffusion_config_to_dict(config) -> dict:
-    if hasattr(config, "to_dict"):
-        return config.to_dict()
-    from dataclasses import asdict
+    return config.to_dict()
 
-    return asdict(config)
+
+def sampling_config(config: Mapping[str, Any]):
+    """The `SamplingConfig` of a checkpoint's config.json: its "sampling" section, where a
+    checkpoint written before the section gets SamplingConfig's defaults (the guidance weight
+    and steps such checkpoints were sampled at)."""
+    from elgar_phys.model.diffusion import SamplingConfig
+
+    try:
+        return SamplingConfig.from_dict(config.get("sampling", {}))
+    except ValueError as err:
+        raise CheckpointError(f"config.json: unusable entry 'sampling' ({_one_line(err)})"
+                              ) from None
 
 
 def load_checkpoint(path: str | Path, device: str | torch.device = "cpu",
@@ -553,10 +585,7 @@ def load_rank_rng(directory: Path, rank: int,
         raise CheckpointError(f"{directory}: no random state for rank {rank} (was the run "
                               "started with another number of processes?)")
     tensors = load_tensors(state_dir / f"rng_rank{rank}.safetensors")
-    try:
-        meta = inputs.read_json(meta_file, "random state")
-    except InputError as err:
-        raise CheckpointError(str(err)) from None
+    meta = _read_json(meta_file, "random state")
     set_rng_state(tensors, meta, generators)
 
 
@@ -576,10 +605,7 @@ def load_training_state(directory: Path, optimizer: torch.optim.Optimizer,
     file = state_dir / STATE_FILE
     if not file.is_file():
         raise CheckpointError(f"{directory}: no training state to resume from")
-    try:
-        data = inputs.read_json(file, "training state")
-    except InputError as err:
-        raise CheckpointError(str(err)) from None
+    data = _read_json(file, "training state")
     if not isinstance(data, dict) or not isinstance(data.get("optimizer"), dict):
         raise CheckpointError(f"{file}: not a training state")
     tensors = load_tensors(state_dir / OPTIMIZER_FILE, device)
@@ -587,27 +613,3 @@ def load_training_state(directory: Path, optimizer: torch.optim.Optimizer,
     tensors = {k: (v.cpu() if k.endswith("/step") else v) for k, v in tensors.items()}
     optimizer_from_files(optimizer, tensors, data.pop("optimizer"))
     return data
-
-
-def main(argv: list[str] | None = None) -> int:
-    """`python -m elgar_phys.model.checkpoint export SRC DST`: the shipped EMA-only fp16 form."""
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="python -m elgar_phys.model.checkpoint")
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("export", help="EMA-only float16 copy of a checkpoint")
-    p.add_argument("src", type=Path)
-    p.add_argument("dst", type=Path)
-    args = parser.parse_args(argv)
-    try:
-        out = export_checkpoint(args.src, args.dst)
-    except CheckpointError as err:
-        print(f"error: {err}", flush=True)
-        return 2
-    size = sum(f.stat().st_size for f in out.iterdir() if f.is_file())
-    print(f"wrote {out} ({size / 1e6:.1f} MB)")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -15,18 +15,19 @@ import copy
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager, nullcontext
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from elgar_phys.audio.features import FeatureSpec
+from elgar_phys.core.config import ConfigDict
 from elgar_phys.motion.file import MODEL_DIM
 
 
 @dataclass(frozen=True)
-class DenoiserConfig:
+class DenoiserConfig(ConfigDict):
     motion_dim: int = MODEL_DIM
     audio_dim: int = FeatureSpec().dim  # the default features' width
     width: int = 256
@@ -66,14 +67,6 @@ class DenoiserConfig:
             raise ValueError(f"unknown denoiser config {name!r}; choose from {sorted(presets)}")
         return cls(**{**presets[name], **overrides})
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> DenoiserConfig:
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in known})
-
 
 def sinusoidal_embedding(positions: torch.Tensor, dim: int, max_period: float = 10000.0
                          ) -> torch.Tensor:
@@ -89,7 +82,7 @@ def sinusoidal_embedding(positions: torch.Tensor, dim: int, max_period: float = 
 def softmax_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, dropout: float = 0.0
                       ) -> torch.Tensor:
     """softmax(q kᵀ / √d) v, the softmax in the scores' own dtype: on the CPU, for sequences as
-    short as one 5-s window, faster than the fused kernel (scripts/bench_sampling.py
+    short as one 5-s window, faster than the fused kernel (benchmarks/bench_sampling.py
     --compare-attention)."""
     scores = (q @ k.transpose(-1, -2)) * q.shape[-1] ** -0.5
     # PyTorch's CPU softmax of bfloat16 accumulates in float and rounds once: the same

@@ -10,16 +10,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import torch
 
+from elgar_phys.core.config import ConfigDict
 from elgar_phys.model.denoiser import Denoiser, EncodedAudio
 
-# Classifier-free guidance weight w of every sampler, CLI and script unless told otherwise. 1.5
-# for the shipped model (stage 7): on the selection set it beats w 2 on every figure but the
-# deepest penetration (docs/model.md, Stage 7).
+# Classifier-free guidance weight w and DDIM steps of a sampler told nothing else. What
+# `generate` samples a checkpoint at is its config.json's "sampling" section (SamplingConfig);
+# these values are that section's fallback, the ones checkpoints written before it were
+# sampled at. 1.5 for the shipped model (stage 7): on the selection set it beats w 2 on every
+# figure but the deepest penetration (docs/model.md, Stage 7).
 GUIDANCE = 1.5
+DDIM_STEPS = 50
 
 # (x0_hat normalised, step index into the sampler's timesteps) -> gradient of a cost wrt x0_hat.
 X0Guidance = Callable[[torch.Tensor, int], torch.Tensor]
@@ -28,7 +32,23 @@ X0Predictor = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
 @dataclass(frozen=True)
-class DiffusionConfig:
+class SamplingConfig(ConfigDict):
+    """How a checkpoint is sampled unless told otherwise: its config.json's "sampling"."""
+
+    guidance: float = GUIDANCE  # classifier-free guidance weight w
+    steps: int = DDIM_STEPS  # DDIM steps
+
+    def __post_init__(self) -> None:
+        if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
+            raise ValueError(f"SamplingConfig.steps must be an integer >= 1, not {self.steps!r}")
+        if (isinstance(self.guidance, bool) or not isinstance(self.guidance, int | float)
+                or not math.isfinite(self.guidance) or self.guidance < 0):
+            raise ValueError(f"SamplingConfig.guidance must be a number >= 0, not "
+                             f"{self.guidance!r}")
+
+
+@dataclass(frozen=True)
+class DiffusionConfig(ConfigDict):
     steps: int = 1000
     schedule: str = "cosine"
     cond_drop: float = 0.1  # probability of training on the null condition
@@ -40,14 +60,6 @@ class DiffusionConfig:
             raise ValueError(f"schedule must be cosine or linear, not {self.schedule!r}")
         if self.steps < 2 or not 0.0 <= self.cond_drop < 1.0:
             raise ValueError("DiffusionConfig needs steps >= 2 and 0 <= cond_drop < 1")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> DiffusionConfig:
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in known})
 
 
 def _betas(config: DiffusionConfig) -> torch.Tensor:
@@ -140,7 +152,7 @@ class Diffusion:
         cache = getattr(model, "cache_keys", None)
         return rows if cache is None else cache(rows)
 
-    def ddim_sample(self, model: Denoiser, audio: torch.Tensor, steps: int = 50,
+    def ddim_sample(self, model: Denoiser, audio: torch.Tensor, steps: int = DDIM_STEPS,
                     guidance: float = GUIDANCE, eta: float = 0.0,
                     generator: torch.Generator | None = None,
                     known: torch.Tensor | None = None, known_mask: torch.Tensor | None = None,

@@ -25,12 +25,14 @@ activating string, plus (d_hat - d)^2 of the frog's and the tip's distances to t
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
+from elgar_phys.core.config import ConfigDict
 from elgar_phys.geometry import skeleton
+from elgar_phys.geometry.distance import point_segment_offset_torch
 from elgar_phys.geometry.kinematics import BodyModel, FKResult
 from elgar_phys.geometry.rotations import axis_angle_to_matrix, rot6d_to_matrix
 from elgar_phys.model.normalizer import Normalizer
@@ -43,7 +45,7 @@ _EPS_SQ = 1e-12  # m^2 under square roots, so gradients stay finite at zero dist
 
 
 @dataclass(frozen=True)
-class LossWeights:
+class LossWeights(ConfigDict):
     simple: float = 1.0
     foot: float = 1.0
     position: float = 1.0
@@ -64,14 +66,6 @@ class LossWeights:
     open_fraction: float = 0.999  # contact fractions at or above this are open strings
     fps: float = 30.0
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> LossWeights:
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in known})
-
 
 TERMS = ("simple", "foot", "position", "rot_vel", "pos_vel", "hand", "bow")
 PENETRATION_TERMS = tuple(f"pen_{c}" for c in ("hand_cello", "body_cello", "bow_cello",
@@ -87,10 +81,10 @@ def _dot(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 
 
 def point_segment_sq_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """(...,) squared distance from points p to segments a->b (inputs broadcast, (..., 3))."""
-    ab = b - a
-    u = (_dot(p - a, ab) / _dot(ab, ab).clamp_min(1e-12)).clamp(0.0, 1.0)
-    return _dot(p - a - u[..., None] * ab, p - a - u[..., None] * ab)
+    """(...,) squared distance from points p to segments a->b (inputs broadcast, (..., 3)),
+    of the geometry's `point_segment_offset_torch` (squared: `_distance` adds its own floor)."""
+    gap = point_segment_offset_torch(p, a, b)
+    return _dot(gap, gap)
 
 
 def segment_segment_sq_distance(p0: torch.Tensor, p1: torch.Tensor, q0: torch.Tensor,

@@ -2,27 +2,40 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 import torch
 
+from elgar_phys.core.config import ConfigDict
 
-class Normalizer:
+
+# eq=False: statistics compare by identity (arrays have no single truth value); repr=False: no
+# hundreds of numbers in a LoadedModel's repr.
+@dataclass(eq=False, repr=False)
+class Normalizer(ConfigDict):
     """x -> (x - mean) / std per last-axis dimension; std floored so constant dims stay finite.
 
-    Works on tensors of any leading shape, on the tensor's own device and dtype.
+    Works on tensors of any leading shape, on the tensor's own device and dtype. `to_dict` /
+    `from_dict` hold mean, std (floored) and min_std as JSON lists and a number.
     """
 
-    def __init__(self, mean: np.ndarray, std: np.ndarray, min_std: float = 1e-4):
-        mean = np.asarray(mean, dtype=np.float64).reshape(-1)
-        std = np.asarray(std, dtype=np.float64).reshape(-1)
+    mean: np.ndarray
+    std: np.ndarray
+    min_std: float = 1e-4
+    _cache: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = field(
+        default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        mean = np.asarray(self.mean, dtype=np.float64).reshape(-1)
+        std = np.asarray(self.std, dtype=np.float64).reshape(-1)
         if mean.shape != std.shape:
             raise ValueError(f"mean {mean.shape} and std {std.shape} differ in shape")
         if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std))):
             raise ValueError("normalisation statistics hold NaN or Inf")
+        self.min_std = float(self.min_std)
         self.mean = mean
-        self.std = np.maximum(std, min_std)
-        self.min_std = float(min_std)
-        self._cache: dict[tuple, tuple[torch.Tensor, torch.Tensor]] = {}
+        self.std = np.maximum(std, self.min_std)
 
     @classmethod
     def identity(cls, dim: int) -> Normalizer:
@@ -51,10 +64,3 @@ class Normalizer:
         x = torch.as_tensor(x)
         mean, std = self._stats(x)
         return x * std + mean
-
-    def to_dict(self) -> dict:
-        return {"mean": self.mean.tolist(), "std": self.std.tolist(), "min_std": self.min_std}
-
-    @classmethod
-    def from_dict(cls, d: dict) -> Normalizer:
-        return cls(np.asarray(d["mean"]), np.asarray(d["std"]), float(d.get("min_std", 1e-4)))

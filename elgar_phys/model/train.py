@@ -1,7 +1,9 @@
 """Training the denoiser: one process or many under torchrun (DDP), resumable exactly.
 
-    python -m elgar_phys.model.train --data DATA --config compact --out runs/compact
-    torchrun --standalone --nproc_per_node=8 -m elgar_phys.model.train --data DATA --config paper ...
+    train(TrainConfig(data=DATA, config="compact", out="runs/compact"))
+
+on the command line `elgar-phys train` (elgar_phys.cli.train), under torchrun
+`torchrun --standalone --nproc_per_node=8 -m elgar_phys.cli train --data DATA ...`.
 
 Why the run is the same for any number of processes: the batch size is global; every epoch's
 permutation is cut into whole global batches and rank r takes every world-th sample of each; the
@@ -11,13 +13,12 @@ samples with the same noise on 1 GPU or 8, and a resumed run draws exactly what 
 would have. What differs between world sizes is only dropout (per-rank RNG) and float reduction
 order.
 
-A checkpoint (elgar_phys.model.checkpoint) holds the model, its EMA, the optimizer, the step and every
-rank's random states; the data position follows from the step.
+A checkpoint (elgar_phys.model.checkpoint) holds the model, its EMA, the optimizer, the step and
+every rank's random states; the data position follows from the step.
 """
 
 from __future__ import annotations
 
-import argparse
 import copy
 import hashlib
 import json
@@ -30,7 +31,7 @@ import sys
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,7 @@ from torch import nn
 from torch.utils.data import DataLoader, DistributedSampler
 
 from elgar_phys.core import atomic
+from elgar_phys.core.config import ConfigDict
 from elgar_phys.errors import UsageError
 from elgar_phys.model import checkpoint as ckpt
 from elgar_phys.model.augment import augment_features
@@ -61,7 +63,7 @@ RESUME_INVARIANTS = ("config", "batch_size", "seed", "ablation", "w_hand", "w_bo
 
 
 @dataclass
-class TrainConfig:
+class TrainConfig(ConfigDict):
     data: str = ""  # dataset folder (elgar_phys.synth.dataset layout)
     out: str = "runs/default"  # run folder: log.jsonl, checkpoints/, final/
     config: str = "compact"  # DenoiserConfig.named: "compact", "paper", "tiny"
@@ -122,17 +124,17 @@ class TrainConfig:
     def __post_init__(self) -> None:
         self.betas = tuple(float(b) for b in self.betas)  # type: ignore[assignment]
         if self.ablation not in ABLATIONS:
-            raise UsageError(f"--ablation must be one of {', '.join(ABLATIONS)}")
+            raise UsageError(f"TrainConfig.ablation must be one of {', '.join(ABLATIONS)}")
         for name in ("batch_size", "steps", "checkpoint_every", "val_every", "log_every",
                      "window", "hop"):
             if getattr(self, name) < 1:
-                raise UsageError(f"--{name.replace('_', '-')} must be at least 1")
+                raise UsageError(f"TrainConfig.{name} must be at least 1")
         if not 0.0 <= self.ema_decay < 1.0:
-            raise UsageError("--ema-decay must be in [0, 1)")
+            raise UsageError("TrainConfig.ema_decay must be in [0, 1)")
         try:
             _ = self.augment  # AugmentConfig validates the ranges
-        except ValueError as err:
-            raise UsageError(str(err)) from None
+        except ValueError as err:  # named by this config's fields (aug_<name>)
+            raise UsageError(str(err).replace("AugmentConfig.", "TrainConfig.aug_")) from None
 
     @property
     def augment(self):
@@ -141,16 +143,6 @@ class TrainConfig:
         return AugmentConfig(timbre_dropout=self.aug_timbre_dropout, gain_db=self.aug_gain_db,
                              tilt_db=self.aug_tilt_db, eq_db=self.aug_eq_db,
                              noise_floor_prob=self.aug_noise_floor_prob)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["betas"] = list(self.betas)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> TrainConfig:
-        known = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in known})
 
 
 def loss_weights_for(config: TrainConfig):
@@ -216,7 +208,7 @@ def setup_distributed(device: str = "auto") -> Distributed:
     local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     use_cuda = torch.cuda.is_available() if device == "auto" else device.startswith("cuda")
     if use_cuda and not torch.cuda.is_available():
-        raise UsageError(f"--device {device}: CUDA is not available")
+        raise UsageError(f"TrainConfig.device {device}: CUDA is not available")
     if use_cuda:
         dev = torch.device("cuda", local_rank if world > 1 or device in ("auto", "cuda")
                            else torch.device(device).index or 0)
@@ -257,7 +249,7 @@ class GlobalBatchSampler(DistributedSampler):
         super().__init__(dataset, num_replicas=num_replicas, rank=rank, shuffle=True,
                          seed=seed, drop_last=True)
         if global_batch % num_replicas:
-            raise UsageError(f"--batch-size {global_batch} is not divisible by the "
+            raise UsageError(f"TrainConfig.batch_size {global_batch} is not divisible by the "
                              f"{num_replicas} processes")
         self.global_batch = global_batch
         self.local_batch = global_batch // num_replicas
@@ -348,7 +340,10 @@ def build(config: TrainConfig, dist_info: Distributed) -> Setup:
 
     root = Path(config.data)
     manifest = read_manifest(root)
-    spec = FeatureSpec.from_dict(manifest["feature_spec"])
+    try:
+        spec = FeatureSpec.from_dict(manifest["feature_spec"])
+    except (KeyError, ValueError) as err:
+        raise UsageError(f"{root / 'manifest.json'}: unusable feature spec ({err})") from None
     overrides: dict[str, Any] = {"audio_dim": spec.dim, "window": config.window}
     if config.dropout is not None:
         overrides["dropout"] = config.dropout
@@ -358,7 +353,7 @@ def build(config: TrainConfig, dist_info: Distributed) -> Setup:
         raise UsageError(str(err)) from None
     if config.init_stats:
         if not config.init_from:
-            raise UsageError("--init-stats needs --init-from")
+            raise UsageError("TrainConfig.init_stats needs TrainConfig.init_from")
         init = ckpt.read_config(Path(config.init_from))
         motion_norm = Normalizer.from_dict(init["motion_normalizer"])
         feature_norm = Normalizer.from_dict(init["feature_normalizer"])
@@ -471,9 +466,13 @@ def latest_checkpoint(out: Path) -> Path | None:
 
 
 def model_configs(s: Setup) -> dict:
+    from elgar_phys.model.diffusion import SamplingConfig
+
+    # A run's checkpoints sample at the code's defaults; the weight a model samples best at is
+    # found by evaluating it afterwards and written into its export's config.json.
     return {"denoiser": s.denoiser_config.to_dict(),
             "diffusion": ckpt.diffusion_config_to_dict(s.diffusion.config),
-            "loss_weights": asdict(s.loss_weights)}
+            "loss_weights": s.loss_weights.to_dict(), "sampling": SamplingConfig().to_dict()}
 
 
 def save_run_checkpoint(s: Setup, config: TrainConfig, dist_info: Distributed, step: int
@@ -561,7 +560,8 @@ def resume_from(path: Path, s: Setup, config: TrainConfig, dist_info: Distribute
                if k in previous and _jsonable(previous[k]) != _jsonable(getattr(config, k))]
     if changed:
         raise UsageError(f"{path}: cannot resume with changed settings {changed} "
-                         f"(use a new --out, or --no-resume to start over)")
+                         f"(use a new TrainConfig.out, or TrainConfig.resume=False to start "
+                         f"over)")
     if data.get("data_manifest_sha256") not in (None, s.manifest_hash):
         raise UsageError(f"{path}: was trained on another dataset (manifest hash differs)")
     dev = dist_info.device
@@ -919,110 +919,3 @@ def _log_record(window: list[dict[str, torch.Tensor]], dist_info: Distributed, s
                               "samples_per_s": samples_per_s}
     record.update(reduce_mean(means, dist_info))
     return record
-
-
-# --- command line ---------------------------------------------------------------------------
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The TrainConfig fields as options (shared by `python -m elgar_phys.model.train` and
-    `elgar-phys train`)."""
-    d = TrainConfig()
-    parser.add_argument("--data", type=Path, required=True, help="dataset folder")
-    parser.add_argument("--out", type=Path, required=True, help="run folder")
-    parser.add_argument("--config", default=d.config,
-                        help="denoiser size: compact (CPU default), paper (~55 M), tiny")
-    parser.add_argument("--ablation", choices=ABLATIONS, default=d.ablation,
-                        help="loss set: geometric only, + HICL, + HICL + BICL")
-    for name, kind, help_text in (
-            ("batch_size", int, "global batch over all processes"),
-            ("lr", float, "peak learning rate"),
-            ("weight_decay", float, "AdamW weight decay"),
-            ("warmup_steps", int, "linear warmup steps"),
-            ("steps", int, "total optimizer steps"),
-            ("min_lr_ratio", float, "final learning rate / peak (cosine decay)"),
-            ("grad_clip", float, "gradient norm clip"),
-            ("ema_decay", float, "EMA decay"),
-            ("checkpoint_every", int, "steps between checkpoints"),
-            ("keep_checkpoints", int, "checkpoints kept in the run folder"),
-            ("val_every", int, "steps between validations"),
-            ("log_every", int, "steps between log lines"),
-            ("seed", int, "random seed"),
-            ("window", int, "frames per training window"),
-            ("hop", int, "frames between window starts"),
-            ("num_workers", int, "data loader workers per process"),
-            ("val_windows", int, "held-out windows for the validation loss"),
-            ("val_sample_windows", int, "held-out windows sampled for FCD/BSD"),
-            ("val_ddim_steps", int, "DDIM steps of the validation samples"),
-            ("val_guidance", float, "guidance weight of the validation samples"),
-    ):
-        parser.add_argument("--" + name.replace("_", "-"), type=kind, default=getattr(d, name),
-                            help=f"{help_text} (default {getattr(d, name)})")
-    parser.add_argument("--betas", type=float, nargs=2, default=list(d.betas),
-                        metavar=("B1", "B2"), help="AdamW betas")
-    parser.add_argument("--dropout", type=float, default=None,
-                        help="denoiser dropout (default: the named config's)")
-    parser.add_argument("--w-hand", type=float, default=None, help="HICL weight override")
-    parser.add_argument("--w-bow", type=float, default=None, help="BICL weight override")
-    parser.add_argument("--w-penetration", type=float, default=d.w_penetration,
-                        help="weight of every penetration class of x0_hat (0: none)")
-    parser.add_argument("--device", default=d.device, help="auto | cpu | cuda")
-    parser.add_argument("--no-bf16", action="store_true", help="float32 on CUDA too")
-    parser.add_argument("--init-from", default=None, metavar="CHECKPOINT",
-                        help="start a new run from these weights (e.g. the shipped model)")
-    parser.add_argument("--init-stats", action="store_true",
-                        help="with --init-from: keep that checkpoint's normalisation statistics")
-    parser.add_argument("--no-resume", action="store_true",
-                        help="start over even if the run folder has checkpoints")
-    parser.add_argument("--stop-at", type=int, default=None,
-                        help="end this process at this step (resume later with the same "
-                             "command)")
-    parser.add_argument("--time-limit", dest="time_limit_s", type=float, default=None,
-                        metavar="SECONDS", help="end this process after this long, with a "
-                        "checkpoint (resume later with the same command)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--voice-variants", action="store_true",
-                        help="train on every voice the set holds of each performance")
-    for name, help_text in (
-            ("aug_timbre_dropout", "probability of blanking a window's mel/chroma/polarity"),
-            ("aug_gain_db", "level offset range of the log-mel, dB"),
-            ("aug_tilt_db", "spectral tilt range across the mel bands, dB"),
-            ("aug_eq_db", "peak of the random EQ bumps, dB"),
-            ("aug_noise_floor_prob", "probability of a raised noise floor")):
-        parser.add_argument("--" + name.replace("_", "-"), type=float, default=0.0,
-                            help=f"{help_text} (default 0)")
-    parser.add_argument("--compile", action="store_true",
-                        help="torch.compile the denoiser for training (the first steps compile)")
-
-
-def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    if not Path(args.data).is_dir():
-        raise UsageError(f"{args.data}: no such dataset folder")
-    values = {f.name: getattr(args, f.name) for f in fields(TrainConfig)
-              if hasattr(args, f.name)}
-    values.update(data=str(args.data), out=str(args.out), bf16=not args.no_bf16,
-                  resume=not args.no_resume, progress=not args.no_progress)
-    return TrainConfig(**values)
-
-
-def run(args: argparse.Namespace) -> int:
-    result = train(config_from_args(args))
-    if int(os.environ.get("RANK", "0")) == 0:
-        where = result.final or result.last_checkpoint
-        print(f"step {result.step}: {where}")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m elgar_phys.model.train",
-                                     description=__doc__.split("\n\n")[0])
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    try:
-        return run(args)
-    except UsageError as err:
-        print(f"elgar-phys train: error: {err}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

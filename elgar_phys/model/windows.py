@@ -21,36 +21,15 @@ its only one, for a short clip) is padded with the clip's last frame and marked 
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from elgar_phys.errors import UsageError
+from elgar_phys.synth.manifest import DatasetError, load_manifest
 
 WINDOW_KEYS = ("motion", "features", "f0", "voiced", "contact_string", "contact_fraction")
-
-
-class DatasetError(UsageError):
-    """A dataset folder that cannot be read; the message names the file."""
-
-
-def load_manifest(root: str | Path) -> dict:
-    path = Path(root) / "manifest.json"
-    if not path.exists():
-        raise DatasetError(f"{path}: no dataset manifest (build one with `elgar-phys synth`)")
-    try:
-        manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise DatasetError(f"{path}: not valid JSON ({err.msg})") from None
-    if manifest.get("format") != "elgar-phys-dataset":
-        raise DatasetError(f"{path}: not an elgar-phys dataset manifest")
-    if int(manifest.get("version", 0)) > 1:
-        raise DatasetError(f"{path}: dataset version {manifest['version']} is newer than this "
-                           "tool (1)")
-    return manifest
 
 
 def load_stats(root: str | Path) -> dict[str, np.ndarray]:

@@ -1,4 +1,4 @@
-"""The positions a motion puts its performer in: forward kinematics of a motion file, block by block."""
+"""Where a motion puts its performer: forward kinematics of a motion file, block by block."""
 
 from __future__ import annotations
 

@@ -1,1 +1,3 @@
-"""The one physics objective and what uses it: inverse kinematics, guided sampling and refinement."""
+"""The one physics objective and what uses it: inverse kinematics, contact IK, sampling
+guidance and refinement.
+"""

@@ -29,13 +29,9 @@ import torch
 
 from elgar_phys.geometry import skeleton
 from elgar_phys.geometry.bow import nearest_bow_plane
+from elgar_phys.geometry.distance import point_segment_param_torch
 from elgar_phys.motion.file import MODEL_DIM
-from elgar_phys.physics.objective import (
-    LEFT_TIPS,
-    FrameTargets,
-    PhysicsObjective,
-    point_segment_param,
-)
+from elgar_phys.physics.objective import LEFT_TIPS, FrameTargets, PhysicsObjective
 
 # The fingers `lift_fingers` may raise, in the order of the fingertip rows (SMPL-X's: index,
 # middle, pinky, ring); the thumb stays behind the neck.
@@ -203,7 +199,7 @@ def lift_fingers(objective: PhysicsObjective, x: torch.Tensor, targets: FrameTar
         # is on.
         away = -torch.as_tensor(np.array(objective.geom.axis_front), **_like(tips))
         p = tips[:, :n, None, :]  # (T, n, 1, 3)
-        u = point_segment_param(p, objective.bridge, objective.nut)[..., None]
+        u = point_segment_param_torch(p, objective.bridge, objective.nut)[..., None]
         rel = p - (objective.bridge + u * (objective.nut - objective.bridge))
         up = (rel * away).sum(-1)  # (T, n, 4): height over each string's line
         side_sq = (rel * rel).sum(-1) - up * up

@@ -32,7 +32,8 @@ class GridSpec:
 
 
 def _grid_key(spec: GridSpec) -> str:
-    return source_key(("elgar_phys.geometry.cello", "elgar_phys.geometry.cello_mesh", "elgar_phys.physics.grid_sdf"),
+    return source_key(("elgar_phys.geometry.cello", "elgar_phys.geometry.cello_mesh",
+                       "elgar_phys.physics.grid_sdf"),
                       ("data/cello_keypoints.json",),
                       f"{GRID_FORMAT}{sorted(asdict(spec).items())}")
 

@@ -39,7 +39,7 @@ class GuidanceConfig:
     """Guidance during sampling (`generate --refine`); `enabled=False` leaves only the post-hoc
     projection. Defaults keep the guided steps to the last third of sampling, every eighth one
     (3 gradient passes at DDIM 50): on the CPU the same time buys more in the projection that
-    follows (see scripts/bench_refine.py --generate for what each costs and gains)."""
+    follows (see benchmarks/bench_refine.py --generate for what each costs and gains)."""
 
     enabled: bool = True
     # Step per unit gradient of the frame-summed objective (weighted mm²) in normalised units.
@@ -50,25 +50,26 @@ class GuidanceConfig:
     start: float = 0.35  # guide only below this fraction of the diffusion time
     max_norm: float = 0.5  # cap on each frame's step (norm over its 309 normalised components)
     every: int = 8  # guide every k-th eligible step, counted back from the last
-    # Default: elgar_phys.physics.objective's without its joint-acceleration term, with tangent-plane
-    # SDF costs (the active set is re-selected by an exact query at every guided step, so they
-    # are exact there too). A plain gradient step on a stiff acceleration cost overshoots and
-    # turns the sampler's frame-to-frame jitter over instead of damping it (guided-only demo
-    # jerk 728 m/s³ at weight 0.2, 245 without the term); smoothing is the projection's job.
+    # Default: elgar_phys.physics.objective's without its joint-acceleration term, with
+    # tangent-plane SDF costs (the active set is re-selected by an exact query at every guided
+    # step, so they are exact there too). A plain gradient step on a stiff acceleration cost
+    # overshoots and turns the sampler's frame-to-frame jitter over instead of damping it
+    # (guided-only demo jerk 728 m/s³ at weight 0.2, 245 without the term); smoothing is the
+    # projection's job.
     objective: ObjectiveConfig | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.strength) and self.strength >= 0):
-            raise UsageError("--guide-strength must be a number >= 0")
+            raise UsageError("GuidanceConfig.strength must be a number >= 0")
         if self.schedule not in SCHEDULES:
-            raise UsageError(f"--guide-schedule must be one of {', '.join(SCHEDULES)}, "
+            raise UsageError(f"GuidanceConfig.schedule must be one of {', '.join(SCHEDULES)}, "
                              f"not {self.schedule!r}")
         if not (math.isfinite(self.start) and 0 < self.start <= 1):
-            raise UsageError("--guide-start must be in (0, 1]")
+            raise UsageError("GuidanceConfig.start must be in (0, 1]")
         if not (math.isfinite(self.max_norm) and self.max_norm > 0):
-            raise UsageError("--guide-max-norm must be a number > 0")
+            raise UsageError("GuidanceConfig.max_norm must be a number > 0")
         if self.every < 1:
-            raise UsageError("--guide-every must be at least 1")
+            raise UsageError("GuidanceConfig.every must be at least 1")
 
     @property
     def active(self) -> bool:

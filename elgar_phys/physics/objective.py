@@ -1,7 +1,8 @@
 """One library of differentiable costs on the FK positions of a cello performance.
 
-Post-hoc refinement (`elgar_phys.physics.refine`), physics guidance of the diffusion sampler and IK all
-draw on it. The costs are torch functions of a motion in the model representation (…, T, 309):
+Post-hoc refinement (`elgar_phys.physics.refine`), physics guidance of the diffusion sampler
+and IK all draw on it. The costs are torch functions of a motion in the model representation
+(…, T, 309):
 
 * playing (the paper's HICL and BICL): the note-playing fingertip on the audio's contact point,
   the other fingertips keeping their distance to it (as in a reference motion, or simply away
@@ -30,9 +31,11 @@ from elgar_phys.audio.targets import PlayingTargets
 from elgar_phys.geometry import skeleton
 from elgar_phys.geometry.bow import BowGeometry
 from elgar_phys.geometry.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.distance import point_segment_offset_torch, point_segment_param_torch
 from elgar_phys.geometry.kinematics import BodyModel, FKResult
 from elgar_phys.geometry.rotations import axis_angle_to_matrix, rot6d_to_matrix
 from elgar_phys.motion.file import MODEL_DIM, Motion
+from elgar_phys.physics.ik import LinearizedSDF
 
 MM = 1000.0
 NUM_MODEL_JOINTS = len(skeleton.MODEL_JOINTS)
@@ -56,16 +59,10 @@ def _norm(v: torch.Tensor) -> torch.Tensor:
     return (v * v).sum(-1).clamp_min(1e-18).sqrt()
 
 
-def point_segment_param(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """(...,) parameter in [0, 1] of the point of segment a→b nearest p (broadcast)."""
-    d = b - a
-    return (((p - a) * d).sum(-1) / (d * d).sum(-1).clamp_min(_EPS)).clamp(0.0, 1.0)
-
-
 def point_segment_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """(...,) distance of points p to segments a→b, all (..., 3) and broadcast."""
-    u = point_segment_param(p, a, b)
-    return _norm(p - a - u[..., None] * (b - a))
+    """(...,) distance of points p to segments a→b, all (..., 3) and broadcast: the geometry's
+    `point_segment_offset_torch` under `_norm`, whose gradient stays finite at zero."""
+    return _norm(point_segment_offset_torch(p, a, b))
 
 
 def segment_distance(p0: torch.Tensor, p1: torch.Tensor, q0: torch.Tensor,
@@ -108,10 +105,10 @@ class ObjectiveWeights:
     other_fingers: float = 0.05  # the others' distance to it (HICL, other fingers)
     finger_clearance: float = 40.0  # fingertips off strings where they would change the pitch
     # Hair line on the played string (BICL) and clear of the others: strong enough to hold
-    # the bow where `elgar_phys.physics.contact_ik.reach_bow` puts it against the pull of the closeness
-    # terms on the right arm (at 1 / 2 the held-out pieces' bow drifted back to the sample's
-    # string: BSD 1.8 mm against 1.1, the worst class in 1.6 % of frames against 0.6 %, means
-    # over the pieces, projection alone).
+    # the bow where `elgar_phys.physics.contact_ik.reach_bow` puts it against the pull of the
+    # closeness terms on the right arm (at 1 / 2 the held-out pieces' bow drifted back to the
+    # sample's string: BSD 1.8 mm against 1.1, the worst class in 1.6 % of frames against
+    # 0.6 %, means over the pieces, projection alone).
     bow_string: float = 10.0
     bow_neighbours: float = 20.0
     bow_endpoints: float = 0.02  # frog and tip keep their distance to the string (BICL)
@@ -119,7 +116,7 @@ class ObjectiveWeights:
     floor: float = 5.0
     velocity: float = 0.0  # joint velocity, mm/frame
     # Joint acceleration, mm/frame²: it keeps a correction from adding jerk (a captured
-    # performance refined at 0.02 had its jerk grow 83 %, at 0.15 5 %; scripts/
+    # performance refined at 0.02 had its jerk grow 83 %, at 0.15 5 %; experiments/
     # refine_reference.py). generate --refine uses less (GenerateConfig.refine_acceleration).
     acceleration: float = 0.15
     correction_smooth: float = 0.25  # acceleration of the change from the reference
@@ -295,9 +292,10 @@ class SDFPairs:
     """Capsules (or points: equal ends) against one SDF, costed on near-surface samples only.
 
     A refresh measures every capsule as the check does (`scene.queries.capsule_depth`), then
-    keeps the axis samples, as dense as the check's, within `band` of contact; between refreshes only those are queried, through
-    the warp kernels on a ``wp.Tape`` (mode "tape") or by the last query's tangent plane (mode
-    "linear", exact at the refresh and several times cheaper).
+    keeps the axis samples, as dense as the check's, within `band` of contact; between refreshes
+    only those are queried, through the warp kernels on a ``wp.Tape`` (mode "tape") or by the
+    last query's tangent plane (mode "linear", a `physics.ik.LinearizedSDF`: exact at the
+    refresh and several times cheaper).
     """
 
     def __init__(self, sdf, radius: np.ndarray, margin: np.ndarray, samples: int,
@@ -309,6 +307,7 @@ class SDFPairs:
         self.radius = np.asarray(radius, dtype=np.float64)
         self.margin = np.asarray(margin, dtype=np.float64)
         self.index: tuple[torch.Tensor, ...] | None = None
+        self.planes = LinearizedSDF(sdf)  # the tangent planes of mode "linear"
 
     def refresh(self, a: torch.Tensor, b: torch.Tensor) -> None:
         from elgar_phys.scene.queries import capsule_depth, capsule_pieces
@@ -324,7 +323,6 @@ class SDFPairs:
         if not near.size:
             empty = torch.zeros(0, dtype=torch.long, device=a.device)
             self.index = (empty, torch.zeros(0, **like), torch.zeros(0, **like), empty)
-            self.closest = self.normal = torch.zeros(0, 3, **like)
             return
         A, B = A3.reshape(-1, 3), B3.reshape(-1, 3)
         r = np.tile(self.radius, m)
@@ -346,16 +344,7 @@ class SDFPairs:
                       torch.as_tensor(r[flat] + np.tile(self.margin, m)[flat], **like),
                       torch.as_tensor(flat // c, device=a.device))
         if self.mode == "linear":
-            self.closest = torch.as_tensor(np.asarray(res.closest)[keep], **like)
-            self.normal = torch.as_tensor(np.asarray(res.normal)[keep], **like)
-
-    def _requery(self, p: torch.Tensor) -> None:
-        """New tangent planes for the active samples where they are now: a sample that has
-        slid off its plane's face onto another part (the hair onto the bridge) is seen."""
-        res = self.sdf.signed_distance(p.cpu().double().numpy())
-        like = dict(dtype=p.dtype, device=p.device)
-        self.closest = torch.as_tensor(np.asarray(res.closest), **like)
-        self.normal = torch.as_tensor(np.asarray(res.normal), **like)
+            self.planes.adopt(res, (len(keep), 3), like, keep)
 
     def __call__(self, a: torch.Tensor, b: torch.Tensor, refresh: bool
                  ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -369,9 +358,11 @@ class SDFPairs:
             return p.new_zeros(0), row
         if self.mode == "linear":
             self.calls += 1
-            if self.requery_every and self.calls % self.requery_every == 0 and not refresh:
-                self._requery(p.detach())
-            d = (self.normal * (p - self.closest)).sum(-1)
+            # New planes where the active samples are now: a sample that has slid off its
+            # plane's face onto another part (the hair onto the bridge) is seen.
+            requery = (bool(self.requery_every) and self.calls % self.requery_every == 0
+                       and not refresh)
+            d = self.planes(p, refresh=requery)
         else:
             from elgar_phys.scene.kernels import sdf_torch
 
@@ -639,7 +630,7 @@ class PhysicsObjective:
         cfg = self.config
         rows = torch.arange(tips.shape[1], device=tips.device)
         dist = point_segment_distance(tips[..., None, :], self.nut, self.bridge)
-        frac = point_segment_param(tips[..., None, :], self.bridge, self.nut)
+        frac = point_segment_param_torch(tips[..., None, :], self.bridge, self.nut)
         s = tg.string.clamp_min(0)
         own = torch.nn.functional.one_hot(s, 4).bool()[:, None, :]  # (T, 1, 4)
         d_play = dist[:, rows, tg.playing.clamp_min(0), s].detach()  # (B, T)

@@ -1,7 +1,7 @@
 """Refinement: project a motion onto the playing and physics constraints, and guide sampling.
 
 `refine_motion` starts from the playing fingertips moved onto their contact points
-(`elgar_phys.physics.contact_ik`), then optimises the 6D joint rotations and the bow vector of every frame at
+(`physics.contact_ik`), then optimises the 6D joint rotations and the bow vector of every frame at
 once (L-BFGS or Adam) against `elgar_phys.physics.objective.PhysicsObjective`, with the unrefined
 motion as reference, until the check's thresholds hold or the step budget ends. `guidance_fn`
 turns the same objective into the gradient callable that `Diffusion.ddim_sample(x0_guidance=...)`
@@ -65,7 +65,7 @@ class RepairConfig:
     pad: int = 2
     times: int = 2  # repairs per solve at most
     # Every pair class but these: fingers on a neighbour string are the finger lift's job
-    # (elgar_phys.physics.contact_ik), the floor and the chair the legs': none is a glitch of the whole arm.
+    # (physics.contact_ik), the floor and the chair the legs': none is a glitch of the whole arm.
     classes: tuple[str, ...] = field(default_factory=lambda: _pair_classes_but(
         "fingers-other_strings", "feet-floor", "body-chair"))
 

@@ -19,6 +19,7 @@ import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 from elgar_phys.core import atomic
@@ -46,11 +47,25 @@ class BatchConfig:
         if self.jobs < 1:
             raise UsageError("jobs must be at least 1")
 
+    @cached_property
+    def sampling_generate(self) -> GenerateConfig:
+        """`generate` with the guidance and steps it leaves open taken from the checkpoint's
+        config.json, as each recording is sampled with them."""
+        g = self.generate
+        if g.guidance is not None and g.steps is not None:
+            return g
+        from elgar_phys.model.checkpoint import read_config, sampling_config
+        from elgar_phys.pipeline.generate import resolve_checkpoint
+
+        return g.with_sampling(sampling_config(read_config(resolve_checkpoint(self.checkpoint))))
+
     def settings(self) -> dict:
-        """What decides a recording's output: a record made with other settings is redone."""
+        """What decides a recording's output: a record made with other settings is redone.
+        Guidance and steps as sampled (the checkpoint's where `generate` leaves them open), so
+        a record says what made it and matches the explicit flags of the same values."""
         import json
 
-        g = self.generate
+        g = self.sampling_generate
         # Through JSON, so a record read back compares equal (tuples as lists).
         return json.loads(json.dumps({
             "seed": g.seed, "guidance": g.guidance, "steps": g.steps, "overlap": g.overlap,

@@ -25,7 +25,6 @@ import torch
 from elgar_phys.audio.targets import MIN_VOICED_SHARE
 from elgar_phys.errors import UsageError
 from elgar_phys.model.checkpoint import CheckpointError, LoadedModel, load_checkpoint
-from elgar_phys.model.diffusion import GUIDANCE
 from elgar_phys.motion.file import Motion
 from elgar_phys.physics.guidance import GuidanceConfig
 
@@ -39,28 +38,31 @@ OVERLAP_FRAMES = 120  # 4 s of each 5-s window shared with the next (ELGAR, long
 @dataclass(frozen=True)
 class GenerateConfig:
     seed: int = 0
-    guidance: float = GUIDANCE  # classifier-free guidance weight w
-    steps: int = 50  # DDIM steps
+    # Classifier-free guidance weight w and DDIM steps. None: the checkpoint's (its config.json's
+    # "sampling", model.diffusion.SamplingConfig), filled in by `for_model` once it is loaded:
+    # the weight a model samples best at is found after training it.
+    guidance: float | None = None
+    steps: int | None = None
     overlap: int = OVERLAP_FRAMES
     device: str = "cpu"
     # Windows held in memory at once (long audio) and per forward pass. None: 64 and 16 on
-    # the CPU, where larger batches run no faster but hold more (scripts/
+    # the CPU, where larger batches run no faster but hold more (benchmarks/
     # bench_sampling_memory.py), 256 and 64 on a GPU.
     chunk_windows: int | None = None
     batch_windows: int | None = None
     # The denoiser's matrix work: "float32", "bfloat16" (autocast; the DDIM arithmetic and the
     # blend stay float32) or "auto": bfloat16 on a GPU and on CPUs with native bfloat16
-    # (AVX512-BF16, AMX), float32 elsewhere. scripts/bench_generate.py --precision compares.
+    # (AVX512-BF16, AMX), float32 elsewhere. benchmarks/bench_generate.py --precision compares.
     precision: str = "auto"
     # On a GPU, each chunk's denoiser pass is captured as one CUDA graph and replayed at every
-    # DDIM step: a short clip's steps are bound by kernel launches (scripts/bench_generate.py
+    # DDIM step: a short clip's steps are bound by kernel launches (benchmarks/bench_generate.py
     # --cuda-graphs on off compares).
     cuda_graphs: bool = True
     # With refine: physics guidance of the sampler, then at most `refine_steps` L-BFGS steps of
-    # post-hoc projection (elgar_phys.physics.refine; 0: none), checked every `refine_round_steps` from
-    # `refine_min_steps` on and stopped once the refinement's thresholds hold
-    # (check.Thresholds.refined). With the finger lift in the warm start the shipped model's
-    # demo sample meets them after two rounds of 20, the real recording's too. A
+    # post-hoc projection (elgar_phys.physics.refine; 0: none), checked every
+    # `refine_round_steps` from `refine_min_steps` on and stopped once the refinement's
+    # thresholds hold (check.Thresholds.refined). With the finger lift in the warm start the
+    # shipped model's demo sample meets them after two rounds of 20, the real recording's too. A
     # sample that crosses the neck in a fast shift needs more: held-out pieces whose 80 steps
     # left an elbow 22.7 / 32.1 mm in the cello's body, or a hand 13.1 mm in the fingerboard,
     # came out at 12.0 / 1.2 / 1.0 mm after 160 (14-15 s more on this CPU for 30 s of audio).
@@ -80,7 +82,7 @@ class GenerateConfig:
     # Re-pose short runs of frames that stay deep inside between checks (refine.RepairConfig).
     # With the shipped model it took held-out clip 1's thumb in the fingerboard from 17.3 to
     # 2.0 mm and clip 4's from 15.0 to 6.5 mm and left the other three pieces as they were
-    # (scripts/model_table.py --refine [--no-repair]); a sample that passes early is untouched.
+    # (experiments/model_table.py --refine [--no-repair]); a sample that passes early is untouched.
     refine_repair: bool = True
 
     def windows_at_once(self) -> tuple[int, int]:
@@ -90,16 +92,30 @@ class GenerateConfig:
         return chunk, self.batch_windows or (16 if cpu else 64)
 
     def __post_init__(self) -> None:
-        if self.steps < 1:
-            raise UsageError("--steps must be at least 1")
+        if self.steps is not None and self.steps < 1:
+            raise UsageError("GenerateConfig.steps must be at least 1")
         if self.refine_steps < 0:
-            raise UsageError("--refine-steps must be at least 0")
+            raise UsageError("GenerateConfig.refine_steps must be at least 0")
         if self.refine_min_steps < 0 or self.refine_round_steps < 1:
-            raise UsageError("refine_min_steps must be at least 0, refine_round_steps at least 1")
-        if not np.isfinite(self.guidance) or self.guidance < 0:
-            raise UsageError("--guidance must be a number >= 0")
+            raise UsageError("GenerateConfig.refine_min_steps must be at least 0, "
+                             "GenerateConfig.refine_round_steps at least 1")
+        if self.guidance is not None and not (np.isfinite(self.guidance) and self.guidance >= 0):
+            raise UsageError("GenerateConfig.guidance must be a number >= 0")
         if self.precision not in PRECISIONS:
-            raise UsageError(f"--precision must be one of {', '.join(PRECISIONS)}")
+            raise UsageError(f"GenerateConfig.precision must be one of {', '.join(PRECISIONS)}")
+
+    def with_sampling(self, sampling) -> GenerateConfig:
+        """This config with guidance and steps it leaves open (None) taken from `sampling`
+        (a `SamplingConfig`)."""
+        if self.guidance is not None and self.steps is not None:
+            return self
+        return replace(self, guidance=sampling.guidance if self.guidance is None
+                       else self.guidance, steps=sampling.steps if self.steps is None
+                       else self.steps)
+
+    def for_model(self, model: LoadedModel) -> GenerateConfig:
+        """This config with the checkpoint's sampling defaults where it leaves them open."""
+        return self.with_sampling(model.sampling)
 
     def compute_dtype(self) -> torch.dtype:
         """The dtype of the denoiser's matrix work on `device` (resolving "auto")."""
@@ -138,10 +154,10 @@ def models_root() -> Path:
 
 
 def resolve_checkpoint(checkpoint: str | Path | None = None, config: str | None = None) -> Path:
-    """The checkpoint folder for `--checkpoint PATH` or `--config NAME` ("default": the model
-    shipped in the package; other names: $ELGAR_PHYS_MODELS/NAME)."""
+    """The checkpoint folder: `checkpoint` itself, or the model named `config` ("default": the
+    model shipped in the package; other names: $ELGAR_PHYS_MODELS/NAME)."""
     if checkpoint is not None and config is not None:
-        raise UsageError("give --checkpoint or --config, not both")
+        raise UsageError("give a checkpoint folder or a model name, not both")
     if checkpoint is not None:
         return Path(checkpoint)
     name = config or DEFAULT_MODEL
@@ -149,7 +165,7 @@ def resolve_checkpoint(checkpoint: str | Path | None = None, config: str | None 
     if not (path / "config.json").is_file():
         where = "shipped in the package" if name == DEFAULT_MODEL else f"in {models_root()}"
         raise CheckpointError(f"no trained model '{name}' {where} ({path}): train one "
-                              "(scripts/train_default.sh) or pass --checkpoint RUN/final")
+                              "(scripts/train_default.sh) or give its checkpoint folder")
     return path
 
 
@@ -185,7 +201,7 @@ def input_features(spec, audio: str | Path | None = None, features: str | Path |
         if features is not None:
             return load_feature_array(features, fps=spec.fps, dim=spec.dim)
         if spec.kind != "audio":
-            raise UsageError("this model reads precomputed features: pass --features F.npy")
+            raise UsageError("this model reads precomputed features: give a features .npy")
         path = Path(audio) if audio is not None else demo_audio_path()
         return features_from_file(path, spec, device=device, progress=progress)
     except (AudioError, FeatureError) as err:
@@ -202,6 +218,7 @@ def sample_motion_vectors(model: LoadedModel, features: np.ndarray, config: Gene
     see `sample_long` (`sampling_guidance` builds the physics one)."""
     from elgar_phys.model.longform import sample_long
 
+    config = config.for_model(model)
     device = torch.device(config.device)
     window = int(model.denoiser.config.window)
     audio = model.feature_normalizer.normalize(
@@ -226,6 +243,7 @@ def sampling_guidance(model: LoadedModel, targets, config: GenerateConfig):
         return None
     from elgar_phys.physics.guidance import SamplingGuidance
 
+    config = config.for_model(model)
     timesteps = model.diffusion.ddim_timesteps(config.steps)
     return SamplingGuidance(config.guide, targets, model.motion_normalizer, timesteps,
                             model.diffusion.num_steps, device=config.device)
@@ -274,8 +292,9 @@ class Generation:
     resting: bool  # no playing found: the performer at rest instead of a sample
     before_refine: Motion | None = None  # the sample (guided, if so) before the projection
     refine_info: object | None = None  # elgar_phys.physics.refine.RefineInfo
-    guidance: object | None = None  # elgar_phys.physics.guidance.SamplingGuidance, when sampling was
-    # guided (its calls and seconds)
+    # elgar_phys.physics.guidance.SamplingGuidance, when sampling was guided (its calls and
+    # seconds)
+    guidance: object | None = None
     # Wall seconds: model (loading), features, sampling (guidance included), targets (and the
     # audio's hash), refine (post-hoc).
     timings: dict[str, float] = field(default_factory=dict)
@@ -283,16 +302,17 @@ class Generation:
 
 def generate(audio: str | Path | None = None, features: str | Path | np.ndarray | None = None,
              checkpoint: LoadedModel | str | Path | None = None, seed: int = 0,
-             guidance: float = GUIDANCE, steps: int = 50, device: str = "cpu",
+             guidance: float | None = None, steps: int | None = None, device: str = "cpu",
              refine: bool = False, overlap: int = OVERLAP_FRAMES,
              warn: Callable[[str], None] | None = None, repair: bool = True) -> Motion:
     """Motion for a recording (the shipped demo when neither `audio` nor `features` is given).
 
     `features` is a (T, F) array or a `.npy` file of raw features in the checkpoint's feature
     spec. Audio without playing (under 2 % voiced frames: silence, noise) gives the resting
-    performer and a warning instead of a sample. `refine`: physics guidance of the sampler, then
-    the post-hoc projection of elgar_phys.physics.refine (`GenerateConfig.guide`, `refine_steps`);
-    `repair`: with `GenerateConfig.refine_repair`.
+    performer and a warning instead of a sample. `guidance`, `steps`: CFG weight and DDIM steps
+    (None: the checkpoint's). `refine`: physics guidance of the sampler, then the post-hoc
+    projection of elgar_phys.physics.refine (`GenerateConfig.guide`, `refine_steps`); `repair`:
+    with `GenerateConfig.refine_repair`.
     """
     return generate_detailed(audio, features, checkpoint, GenerateConfig(
         seed=seed, guidance=guidance, steps=steps, overlap=overlap, device=device,
@@ -325,6 +345,7 @@ def generate_detailed(audio: str | Path | None = None,
         lambda name: lambda done, total: progress(name, done, total))
     model = checkpoint if isinstance(checkpoint, LoadedModel) else load_checkpoint(
         resolve_checkpoint(checkpoint), config.device)
+    config = config.for_model(model)
     lap("model")
     spec = model.feature_spec
     if isinstance(features, np.ndarray):

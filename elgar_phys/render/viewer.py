@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import os
 import shutil
 import subprocess
 import sys
@@ -103,7 +102,7 @@ def render_video(motion: Motion, out: Path, config: RenderConfig, audio: Path | 
     """Encode H.264 at the motion's frame rate; mux `audio` in (trimmed to the video) if given."""
     import imageio.v2 as imageio
 
-    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+    with tempfile.TemporaryDirectory(dir=out.parent) as tmp, atomic.atomic_path(out) as final:
         silent = Path(tmp) / "video.mp4"
         writer = imageio.get_writer(silent, fps=motion.fps, codec="libx264", quality=None,
                                     ffmpeg_params=["-crf", str(config.crf)],
@@ -113,7 +112,6 @@ def render_video(motion: Motion, out: Path, config: RenderConfig, audio: Path | 
                 writer.append_data(image)
         finally:
             writer.close()
-        final = Path(tmp) / "final.mp4"
         if audio is not None:
             # `file:` and the whitelist: a name such as "concat:..." or "http://..." stays a
             # file name, never a protocol ffmpeg would follow.
@@ -129,8 +127,6 @@ def render_video(motion: Motion, out: Path, config: RenderConfig, audio: Path | 
                                  f"({reason[-1][:160] if reason else 'ffmpeg failed'})")
         else:
             shutil.move(silent, final)
-        os.chmod(final, 0o666 & ~atomic.current_umask())
-        os.replace(final, out)
     return out
 
 

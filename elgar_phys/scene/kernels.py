@@ -640,6 +640,13 @@ def _vec3(x: Any, name: str, device: wp.Device) -> wp.array:
     return wp.array(_as_points(x, name), dtype=wp.vec3, device=device)
 
 
+def _on_device(device: str | None, **points: Any) -> list[wp.array]:
+    """Each named (N, 3) input as a vec3 array on `device` (default: the project's), in order."""
+    init_warp()
+    dev = wp.get_device(device or default_device())
+    return [_vec3(x, name, dev) for name, x in points.items()]
+
+
 def _needs_grad(*arrays: wp.array) -> bool:
     return any(a.requires_grad for a in arrays)
 
@@ -909,27 +916,28 @@ class MeshSDF:
 # --------------------------------------------------------------------------------------------
 
 
+def _launch_segments(kernel, shape: int | tuple[int, int], *ends: wp.array) -> SegmentResult:
+    """Distance, s and t of a segment kernel over `shape`, with gradients if any input has one."""
+    grad = _needs_grad(*ends)
+    device = ends[0].device
+    out = SegmentResult(
+        *(wp.empty(shape, dtype=float, device=device, requires_grad=grad) for _ in range(3))
+    )
+    wp.launch(kernel, dim=shape, inputs=list(ends), outputs=list(out), device=device)
+    return out
+
+
 def segment_distance_wp(p0: wp.array, p1: wp.array, q0: wp.array, q1: wp.array) -> SegmentResult:
     """Row-wise segment distance on warp vec3 arrays (recordable on a ``wp.Tape``)."""
     init_warp()
-    n = _check_same_length(p0, p1, q0, q1)
-    grad = _needs_grad(p0, p1, q0, q1)
-    out = SegmentResult(
-        *(wp.empty(n, dtype=float, device=p0.device, requires_grad=grad) for _ in range(3))
-    )
-    wp.launch(_segment_kernel, dim=n, inputs=[p0, p1, q0, q1], outputs=list(out), device=p0.device)
-    return out
+    return _launch_segments(_segment_kernel, _check_same_length(p0, p1, q0, q1), p0, p1, q0, q1)
 
 
 def segment_distance(
     p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray, device: str | None = None
 ) -> SegmentResult:
     """Closest distance between segments p0->p1 and q0->q1, row by row, all (N, 3)."""
-    init_warp()
-    dev = wp.get_device(device or default_device())
-    names = ("p0", "p1", "q0", "q1")
-    args = [_vec3(x, name, dev) for x, name in zip((p0, p1, q0, q1), names, strict=True)]
-    return _to_numpy(segment_distance_wp(*args))
+    return _to_numpy(segment_distance_wp(*_on_device(device, p0=p0, p1=p1, q0=q0, q1=q1)))
 
 
 def segment_distance_pairs_wp(
@@ -937,28 +945,15 @@ def segment_distance_pairs_wp(
 ) -> SegmentResult:
     """All-pairs segment distance on warp arrays; results are (N, M)."""
     init_warp()
-    n = _check_same_length(a0, a1)
-    m = _check_same_length(b0, b1)
-    grad = _needs_grad(a0, a1, b0, b1)
-    out = SegmentResult(
-        *(wp.empty((n, m), dtype=float, device=a0.device, requires_grad=grad) for _ in range(3))
-    )
-    wp.launch(
-        _segment_pairs_kernel, dim=(n, m), inputs=[a0, a1, b0, b1], outputs=list(out),
-        device=a0.device,
-    )
-    return out
+    shape = (_check_same_length(a0, a1), _check_same_length(b0, b1))
+    return _launch_segments(_segment_pairs_kernel, shape, a0, a1, b0, b1)
 
 
 def segment_distance_pairs(
     a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray, device: str | None = None
 ) -> SegmentResult:
     """Distance of every segment a0[i]->a1[i] (N) to every segment b0[j]->b1[j] (M): (N, M)."""
-    init_warp()
-    dev = wp.get_device(device or default_device())
-    names = ("a0", "a1", "b0", "b1")
-    args = [_vec3(x, name, dev) for x, name in zip((a0, a1, b0, b1), names, strict=True)]
-    return _to_numpy(segment_distance_pairs_wp(*args))
+    return _to_numpy(segment_distance_pairs_wp(*_on_device(device, a0=a0, a1=a1, b0=b0, b1=b1)))
 
 
 # --------------------------------------------------------------------------------------------

@@ -11,7 +11,8 @@ frame, and it is a pure function of the audio and the conditions.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import Field, dataclass
+from typing import Any
 
 import numpy as np
 from scipy.signal import (
@@ -24,13 +25,16 @@ from scipy.signal import (
     sosfiltfilt,
 )
 
+from elgar_phys.core.config import ConfigDict
+
 # Capture rates a recording may have passed through; those under the working rate band-limit it.
 CAPTURE_RATES = (8000, 11025, 16000, 22050, 32000, 44100, 48000)
 
 
 @dataclass(frozen=True)
-class RecordingConditions:
-    """One recording chain; every field is a plain number, so it writes to JSON per clip."""
+class RecordingConditions(ConfigDict):
+    """One recording chain; every field is a plain number, so it writes to JSON per clip (and
+    from_dict refuses anything but a finite number)."""
 
     seed: int = 0  # the room's own noise (its impulse response)
     rt60_s: float = 0.0  # reverberation time; 0: a dry room
@@ -52,24 +56,13 @@ class RecordingConditions:
     hum_dbfs: float = -120.0  # mains hum and its harmonics
     hum_hz: float = 50.0
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
     @classmethod
-    def from_dict(cls, data: dict) -> RecordingConditions:
-        known = {f.name: f for f in fields(cls)}
-        unknown = set(data) - set(known)
-        if unknown:
-            raise ValueError(f"unknown recording-condition fields: {sorted(unknown)}")
-        values = {}
-        for name, value in data.items():
-            kind = int if known[name].type in ("int", int) else float
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ValueError(f"recording condition {name} must be a number, not {value!r}")
-            if not np.isfinite(value):
-                raise ValueError(f"recording condition {name} must be finite, not {value!r}")
-            values[name] = kind(value)
-        return cls(**values)
+    def _field_from_json(cls, f: Field, value: Any) -> Any:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"recording condition {f.name} must be a number, not {value!r}")
+        if not np.isfinite(value):
+            raise ValueError(f"recording condition {f.name} must be finite, not {value!r}")
+        return int(value) if f.type in ("int", int) else float(value)
 
 
 @dataclass(frozen=True)

@@ -225,7 +225,7 @@ def _pin_performer(out: Path, performer: PerformerConfig) -> None:
     if abs(recorded["hover_m"] - performer.hover_m) > 1e-9:
         raise UsageError(f"{out}: its clips were played with a finger hover of "
                          f"{recorded['hover_m'] * 1e3:g} mm, this build's is "
-                         f"{performer.hover_m * 1e3:g} mm (--hover-mm)")
+                         f"{performer.hover_m * 1e3:g} mm (PerformerConfig.hover_m)")
     sdf = resolve_sdf(performer)
     if recorded.get("sdf", sdf) != sdf:
         raise UsageError(f"{out}: its clips were played with the {recorded['sdf']} SDF, this "
@@ -280,8 +280,8 @@ def write_stats(out: Path, names: list[str]) -> Path:
 def prepare_cache(performer: PerformerConfig | None = None) -> list[Path]:
     """Compute (where warp and trimesh exist) or load every cached array the performer needs
     on a machine without them; returns those cache files."""
+    from elgar_phys.core import cache
     from elgar_phys.physics.grid_sdf import grid_arrays
-    from elgar_phys.synth import cache
     from elgar_phys.synth.seated_pose import _cached_solve, neck_back_profile
 
     cache.USED.clear()

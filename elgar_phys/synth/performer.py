@@ -21,19 +21,14 @@ import torch
 from elgar_phys.geometry import skeleton
 from elgar_phys.geometry.bow import BowGeometry, bow_plane_at, bow_segments
 from elgar_phys.geometry.cello import CelloGeometry, default_cello
+from elgar_phys.geometry.distance import point_segment_distance_torch
 from elgar_phys.geometry.kinematics import BodyModel, FKResult
 from elgar_phys.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from elgar_phys.motion.file import Motion
+from elgar_phys.physics import ik
 from elgar_phys.scene.primitives import bow_rotation
 from elgar_phys.synth.seated_pose import (
-    BodySamples,
-    LinearizedSDF,
     SeatedPoseConfig,
-    apply_deltas,
-    flush_subnormals,
-    hinge_mm,
-    identity_6d,
-    joint_prior_cost,
     left_knuckles,
     neck_back_profile,
     seated_rest_pose,
@@ -257,7 +252,7 @@ class PerformerConfig:
     # every device: both play the references equally well, but into different poses of the
     # redundant joints, and a model fits the one it was trained on (the shipped ones, built on
     # GPUs, the grid): stage 4's diffusion loss on the same five held-out pieces is 0.055 on
-    # grid-built motions and 0.167 on warp-built ones (scripts/set_loss.py).
+    # grid-built motions and 0.167 on warp-built ones (experiments/set_loss.py).
     sdf: str = "auto"
     progress: bool = False
 
@@ -393,13 +388,6 @@ def _frame_targets(clips: Sequence[PerformerTargets], geom: CelloGeometry, cfg: 
 # ---- the objective ---------------------------------------------------------------------------
 
 
-def _point_segment_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Distance of points p (..., 3) to segments a→b (broadcast)."""
-    d = b - a
-    s = (((p - a) * d).sum(-1) / (d * d).sum(-1).clamp_min(1e-12)).clamp(0.0, 1.0)
-    return (p - a - s[..., None] * d).norm(dim=-1)
-
-
 class _NearPairs:
     """Point-segment clearances costed only for pairs near contact at the last refresh.
 
@@ -422,7 +410,7 @@ class _NearPairs:
         if refresh or key not in self.index:
             with torch.no_grad():
                 aa, bb = (a[:, None], b[:, None]) if a.dim() == 3 else (a, b)
-                gap = _point_segment_distance(p[:, :, None], aa, bb) - offset
+                gap = point_segment_distance_torch(p[:, :, None], aa, bb) - offset
                 near = gap < self.band
                 if mask is not None:
                     near &= mask
@@ -430,52 +418,13 @@ class _NearPairs:
         t, i, k = self.index[key]
         sa, sb = (a[t, k], b[t, k]) if a.dim() == 3 else (a[k], b[k])
         off = offset.expand(T, n, S)[t, i, k]
-        return _point_segment_distance(p[t, i], sa, sb) - off
+        return point_segment_distance_torch(p[t, i], sa, sb) - off
 
 
 def _cos_cost(v: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     v = v / v.norm(dim=-1, keepdim=True).clamp_min(1e-9)
     target = target / target.norm(dim=-1, keepdim=True).clamp_min(1e-9)
     return 1.0 - (v * target).sum(-1)
-
-
-class _Continuity(NamedTuple):
-    """Which neighbouring frames belong to the same clip (smoothness never crosses clips)."""
-
-    velocity: torch.Tensor  # (T-1,) float: frames t, t+1 in one clip
-    acceleration: torch.Tensor  # (T-2,) float: frames t, t+1, t+2 in one clip
-
-    @classmethod
-    def of(cls, lengths: Sequence[int], dtype: torch.dtype, device: torch.device | str
-           ) -> _Continuity:
-        clip = torch.repeat_interleave(torch.arange(len(lengths), device=device),
-                                       torch.as_tensor(list(lengths), device=device))
-        return cls((clip[1:] == clip[:-1]).to(dtype), (clip[2:] == clip[:-2]).to(dtype))
-
-
-def _smooth(x: torch.Tensor, w_vel: float, w_acc: float, scale: float | None = None,
-            cont: _Continuity | None = None) -> torch.Tensor:
-    """Velocity and acceleration penalty of x (T, ..., 3) along time.
-
-    With `scale`, the acceleration cost is robust (Charbonnier): quadratic below `scale`, linear
-    above it, so that jitter is smoothed while the quick moves of a shift or a string crossing
-    still happen within a frame or two. `cont` masks out the steps between clips.
-    """
-    if x.shape[0] < 2:
-        return x.new_zeros(())
-    vel = ((x[1:] - x[:-1]) ** 2).reshape(x.shape[0] - 1, -1).sum(-1)
-    if cont is not None:
-        vel = vel * cont.velocity
-    cost = w_vel * vel.sum()
-    if x.shape[0] > 2:
-        acc = ((x[2:] - 2 * x[1:-1] + x[:-2]) ** 2).sum(-1)
-        if scale is not None:
-            acc = 2 * scale**2 * (torch.sqrt(1 + acc / scale**2) - 1)
-        acc = acc.reshape(x.shape[0] - 2, -1).sum(-1)
-        if cont is not None:
-            acc = acc * cont.acceleration
-        cost = cost + w_acc * acc.sum()
-    return cost
 
 
 class _GridDistance:
@@ -498,7 +447,7 @@ def resolve_sdf(cfg: PerformerConfig) -> str:
 
 def _cello_distance(geom: CelloGeometry, cfg: PerformerConfig, max_dist: float):
     if resolve_sdf(cfg) == "warp":
-        return LinearizedSDF(geom, max_dist)
+        return ik.LinearizedSDF.cello(geom, max_dist)
     return _GridDistance(_grid(cfg.device, cfg.dtype), max_dist)
 
 
@@ -528,7 +477,7 @@ class _Objective:
         dtype, dev = cfg.dtype, torch.device(cfg.device)
         J = model.joints_rest_np
         # The moving parts' samples (legs and pelvis keep the rest pose).
-        self.samples = BodySamples.of(
+        self.samples = ik.BodySamples.of(
             J, lambda n, g: g in ("hand", "arm", "torso", "head") and n != "pelvis")
         mask = self.samples.mask
         self.rad = torch.as_tensor(self.samples.radius, dtype=dtype, device=dev)
@@ -616,7 +565,7 @@ class _Objective:
         behind = torch.cat([thumb[:, None], P[:, _LEFT_THUMB_JOINTS]], 1)
         depth = ((behind - self.string_origin) * tg.front).sum(-1) - cfg.thumb_behind_m
         terms["thumb"] = (w.thumb * (((thumb - tg.thumb) * MM) ** 2).sum()
-                          + w.penetration * hinge_mm(depth).sum())
+                          + w.penetration * ik.hinge_mm(depth).sum())
         mcp = P[:, _LEFT_MCP]
         terms["knuckles"] = (w.knuckles * (((mcp.mean(1) - tg.knuckles) * MM) ** 2).sum()
                              + w.knuckle_line * _cos_cost(mcp[:, 0] - mcp[:, 3],
@@ -625,8 +574,8 @@ class _Objective:
         cos = (distal / distal.norm(dim=-1, keepdim=True) * tg.front).sum(-1)
         steep = torch.relu(np.cos(np.radians(cfg.finger_steep_deg)) - cos) ** 2
         terms["finger_steep"] = w.finger_steep * (steep * tg.playing).sum()
-        d_tip = _point_segment_distance(tips[:, _LEFT_TIP, None], self.nut, self.bridge)
-        terms["hover"] = w.hover_height * (hinge_mm(d_tip - cfg.hover_min_m)
+        d_tip = point_segment_distance_torch(tips[:, _LEFT_TIP, None], self.nut, self.bridge)
+        terms["hover"] = w.hover_height * (ik.hinge_mm(d_tip - cfg.hover_min_m)
                                            * tg.hovering[..., None]).sum()
         return terms
 
@@ -643,7 +592,7 @@ class _Objective:
         pen = pts.new_zeros(())
         for sdf, sel in ((self.sdf_thin, self.thin), (self.sdf_thick, ~self.thin)):
             dist = sdf(pts[:, sel], refresh)
-            pen = pen + hinge_mm(dist - self.rad[sel] - margin[:, sel]).sum()
+            pen = pen + ik.hinge_mm(dist - self.rad[sel] - margin[:, sel]).sum()
         m = cfg.collision_margin_m
         sel = self.is_left_finger
         allowed = tg.may_touch[:, self.finger_index[sel]]
@@ -655,8 +604,8 @@ class _Objective:
         arm = self.pairs("self", pts[:, self.is_arm], ta, tb,
                          self.rad[self.is_arm, None] + self.torso_r, refresh)
         return {"penetration": w.penetration * pen,
-                "strings": w.strings * (hinge_mm(left).sum() + hinge_mm(right).sum()),
-                "self": w.self_collision * hinge_mm(arm).sum()}
+                "strings": w.strings * (ik.hinge_mm(left).sum() + ik.hinge_mm(right).sum()),
+                "self": w.self_collision * ik.hinge_mm(arm).sum()}
 
     def _bow(self, fk: FKResult, bow_dir: torch.Tensor, ta: torch.Tensor, tb: torch.Tensor,
              refresh: bool) -> dict[str, torch.Tensor]:
@@ -677,15 +626,15 @@ class _Objective:
         m = m / m.norm(dim=-1, keepdim=True)
         m = m * torch.sign((m * tg.front).sum(-1, keepdim=True))
         clear = ((self.bridge - hair[:, None]) * m).sum(-1) - self.string_r - cfg.bow_clearance_m
-        terms["bow_clearance"] = w.bow_clearance * (hinge_mm(clear) * tg.neighbour).sum()
+        terms["bow_clearance"] = w.bow_clearance * (ik.hinge_mm(clear) * tg.neighbour).sum()
         bp = self.bow_points(fk, bow_dir)
-        terms["bow_cello"] = w.penetration * hinge_mm(
+        terms["bow_cello"] = w.penetration * ik.hinge_mm(
             self.sdf_bow(bp, refresh) - self.bow_rad - cfg.collision_margin_m).sum()
         legs = self.pairs("bow_legs", bp, self.leg_a, self.leg_b,
                           self.bow_rad[:, None] + self.leg_r, refresh)
         torso = self.pairs("bow_torso", bp, ta, tb, self.bow_rad[:, None] + self.torso_r,
                            refresh)
-        terms["bow_body"] = w.penetration * (hinge_mm(legs).sum() + hinge_mm(torso).sum())
+        terms["bow_body"] = w.penetration * (ik.hinge_mm(legs).sum() + ik.hinge_mm(torso).sum())
         P, R = fk.joints, fk.rotations
         across = P[:, JI["right_index1"]] - P[:, JI["right_pinky1"]]
         # The hand follows the bow, not the other way round.
@@ -696,20 +645,20 @@ class _Objective:
 
 
 def _smoothness(fk: FKResult, local: torch.Tensor, bow_dir: torch.Tensor,
-                w: PerformerWeights, cont: _Continuity) -> torch.Tensor:
+                w: PerformerWeights, cont: ik.Continuity) -> torch.Tensor:
     """Joint, fingertip and bow motion over time; fingers may move faster than the arm."""
     finger = torch.zeros(skeleton.NUM_JOINTS, dtype=torch.bool, device=local.device)
     finger[list(skeleton.LEFT_HAND_JOINTS + skeleton.RIGHT_HAND_JOINTS)] = True
     P = fk.joints * MM
     sc = w.smooth_scale_mm
-    cost = _smooth(P[:, ~finger], w.velocity, w.acceleration, sc, cont)
-    cost = cost + w.finger_smooth * _smooth(P[:, finger], w.velocity, w.acceleration, sc, cont)
-    cost = cost + w.finger_smooth * _smooth(fk.fingertips * MM, w.velocity, w.acceleration, sc,
+    cost = ik.smooth(P[:, ~finger], w.velocity, w.acceleration, sc, cont)
+    cost = cost + w.finger_smooth * ik.smooth(P[:, finger], w.velocity, w.acceleration, sc, cont)
+    cost = cost + w.finger_smooth * ik.smooth(fk.fingertips * MM, w.velocity, w.acceleration, sc,
                                             cont)
     rot = local[:, list(PERFORMER_JOINTS)] * 100.0  # mm of travel 10 cm from the joint
-    cost = cost + _smooth(rot, w.velocity, w.acceleration, sc, cont)
+    cost = cost + ik.smooth(rot, w.velocity, w.acceleration, sc, cont)
     b = bow_dir / bow_dir.norm(dim=-1, keepdim=True)
-    return cost + _smooth(b, w.bow_smooth * 0.1, w.bow_smooth, 0.05, cont)
+    return cost + ik.smooth(b, w.bow_smooth * 0.1, w.bow_smooth, 0.05, cont)
 
 
 @dataclass
@@ -741,7 +690,7 @@ def perform_batch(clips: Sequence[PerformerTargets], config: PerformerConfig | N
 def _solve_batch(clips: list[PerformerTargets], cfg: PerformerConfig,
                  trace: list[dict[str, float]] | None
                  ) -> tuple[list[Motion], float, dict[str, float]]:
-    with flush_subnormals():
+    with ik.flush_subnormals():
         return _perform(clips, cfg, trace)
 
 
@@ -888,14 +837,14 @@ def _optimise(clips: list[PerformerTargets], cfg: PerformerConfig,
     lengths = [t.num_frames for t in clips]
     T = sum(lengths)
     tg = _frame_targets(clips, geom, cfg)
-    cont = _Continuity.of(lengths, dtype, dev)
+    cont = ik.Continuity.of(lengths, dtype, dev)
     base = axis_angle_to_matrix(torch.as_tensor(rest.pose, dtype=dtype, device=dev))
     trans = torch.as_tensor(rest.trans, dtype=dtype, device=dev).expand(T, 3)
     with torch.no_grad():
         rest_fk = model(base[None], trans[:1])
     objective = _Objective(model, geom, cfg, tg, rest_fk)
     if init is None:
-        delta = identity_6d((T, len(PERFORMER_JOINTS)), dtype, dev).requires_grad_(True)
+        delta = ik.identity_6d((T, len(PERFORMER_JOINTS)), dtype, dev).requires_grad_(True)
         bow_dir = tg.bow_dir.clone().requires_grad_(True)
     else:
         delta = init[0].detach().clone().requires_grad_(True)
@@ -912,11 +861,11 @@ def _optimise(clips: list[PerformerTargets], cfg: PerformerConfig,
         iterator = bar(iterator, desc=f"perform {T} frames", unit="it")
     for it in iterator:
         opt.zero_grad()
-        local = apply_deltas(base, delta, PERFORMER_JOINTS)
+        local = ik.apply_deltas(base, delta, PERFORMER_JOINTS)
         fk = model(local, trans, bow_dir)
         terms = objective(fk, bow_dir, refresh=it % cfg.sdf_refresh == 0)
         terms["smooth"] = _smoothness(fk, local, bow_dir, cfg.weights, cont)
-        terms["prior"] = cfg.weights.prior * joint_prior_cost(base, local, PERFORMER_JOINTS,
+        terms["prior"] = cfg.weights.prior * ik.joint_prior_cost(base, local, PERFORMER_JOINTS,
                                                               model.joints_rest_np)
         total = sum(terms.values())
         total.backward()
@@ -925,7 +874,7 @@ def _optimise(clips: list[PerformerTargets], cfg: PerformerConfig,
         opt.step()
         sched.step()
     with torch.no_grad():
-        local = apply_deltas(base, delta, PERFORMER_JOINTS)
+        local = ik.apply_deltas(base, delta, PERFORMER_JOINTS)
     return (delta.detach(), local, bow_dir.detach(),
             {k: float(v.detach()) for k, v in terms.items()})
 

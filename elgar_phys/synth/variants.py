@@ -30,6 +30,7 @@ import numpy as np
 from elgar_phys.audio.features import FeatureSpec
 from elgar_phys.core import atomic
 from elgar_phys.errors import UsageError
+from elgar_phys.synth.manifest import load_manifest
 
 VARIANTS_FILE = "variants.json"
 VARIANTS_FORMAT = "elgar-phys-voice-variants"
@@ -140,7 +141,6 @@ def merge_variants(dataset: str | Path, variants: str | Path) -> Path:
     """Copy a variants folder into a built set and list each clip's variants in its manifest.
     The set must be of the same seed, clip length and feature spec; a clip's variant must
     have as many frames as its motion."""
-    from elgar_phys.model.windows import load_manifest
     dataset, variants = Path(dataset), Path(variants)
     manifest = load_manifest(dataset)
     record = json.loads((variants / VARIANTS_FILE).read_text())

@@ -3,7 +3,7 @@
 # synthetic set's build rate (0.25 h, 16 cores). Everything it prints comes back in the tail.
 T0=$(date +%s); source scripts/gpu/env.sh
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
-python3 scripts/bench_generate.py --devices cuda --lengths 10 60 180 --precision bfloat16 float32 \
+python3 benchmarks/bench_generate.py --devices cuda --lengths 10 60 180 --precision bfloat16 float32 \
     --json $OUT/bench_generate_cuda.json 2>&1 | tail -8
 echo "bench done at $(elapsed)s"
 ( time timeout ${SYNTH_S:-300} python3 -m elgar_phys.cli synth --out $W/rate --hours ${RATE_HOURS:-0.25} \

@@ -12,7 +12,7 @@
 # set's voice variants (MODE var), with feature augmentation (aug) or both (varaug), in
 # runs/..._MODE; LOSSES:W:WB:MODE:PEN adds the penetration losses of x̂0 at weight PEN, in
 # runs/..._pPEN), COMPILE=1 (train --compile), VARIANTS=FOLDER (voice variants rendered for
-# this seed by scripts/render_voice_variants.py, merged into the set once it is built).
+# this seed by experiments/render_voice_variants.py, merged into the set once it is built).
 T0=$(date +%s); source scripts/gpu/env.sh
 END=${END:-560}; DEVICE=${DEVICE:-cuda}; HOURS=${HOURS:-2}; DATA=$W/synth; B=${BATCH:-64}
 ABL=${ABL:-"no_icl hicl hicl_bicl"}  # which loss sets to train side by side
@@ -32,7 +32,7 @@ mode_args() {  # MODE -> the training flags it stands for
 }
 train_one() {  # ablation[:w_hand[:w_bow[:mode[:w_penetration]]]] out seconds steps
   local losses w wb mode pen; IFS=: read -r losses w wb mode pen <<< "$1"; w=${w:-$W_HAND}
-  python3 -m elgar_phys.model.train --data $DATA --out $2 --config compact --ablation $losses \
+  python3 -m elgar_phys.cli train --data $DATA --out $2 --config compact --ablation $losses \
     --batch-size $B --steps $4 --lr ${LR:-4e-4} --warmup-steps 300 --ema-decay 0.999 \
     --checkpoint-every 500 --keep-checkpoints 2 --val-every 1000000 --log-every 25 \
     --num-workers 4 --device $DEVICE --seed 0 --time-limit $3 --no-progress \
@@ -52,7 +52,7 @@ if [ $left -gt 20 ]; then
 fi
 echo "clips: $(ls $DATA/clips/*.npz 2>/dev/null | wc -l)"
 if [ -n "${VARIANTS:-}" ] && [ -f $DATA/manifest.json ] && ! grep -q variant_voices $DATA/manifest.json; then
-  python3 scripts/render_voice_variants.py merge --data $DATA --variants $VARIANTS \
+  python3 experiments/render_voice_variants.py merge --data $DATA --variants $VARIANTS \
     && echo "variants merged from $VARIANTS at $(elapsed)s"
 fi
 [ -n "${STEPS:-}" ] && [ ! -f $W/steps ] && echo $STEPS > $W/steps
@@ -81,16 +81,16 @@ fi
 for ab in $ABL; do
   ab=$(run_name $ab); c=$W/runs/$ab/checkpoints; [ -d $c ] || continue
   last=$(ls -d $c/step_* | sort | tail -1)
-  python3 -m elgar_phys.model.checkpoint export $last $OUT/$ab > /dev/null && echo "$ab: $last"
+  python3 -m elgar_phys.cli checkpoint export $last $OUT/$ab > /dev/null && echo "$ab: $last"
 done
 if [ "${GPU_TESTS:-0}" = 1 ]; then  # the tests that need a GPU (skipped on the CPU)
   python3 -m pytest -q -p no:cacheprovider ${GPU_TEST_FILES:-tests/test_cuda_graph.py} 2>&1 | tail -5
 fi
 if [ "${BENCH:-0}" = 1 ]; then
-  python3 scripts/bench_generate.py --devices ${BENCH_DEV:-cuda} --lengths ${BENCH_LEN:-10 60 180} \
+  python3 benchmarks/bench_generate.py --devices ${BENCH_DEV:-cuda} --lengths ${BENCH_LEN:-10 60 180} \
       --cuda-graphs ${BENCH_GRAPHS:-on off} ${BENCH_ARGS:-} --json $W/bench.json 2>&1 | tail -12
   for t in "" 1 4; do  # the host's share, on this host, at its default torch threads and fewer
-    python3 scripts/bench_host.py --seconds 10 ${t:+--threads $t} 2>&1 | tail -1
+    python3 benchmarks/bench_host.py --seconds 10 ${t:+--threads $t} 2>&1 | tail -1
   done
 fi
 tar czf $OUT/logs.tgz -C $W $(cd $W; ls -d *.log runs/*/log.jsonl steps bench.json 2>/dev/null)

@@ -1,0 +1,124 @@
+#!/usr/bin/env python3
+"""When is the check's pitch tracker wrong, and can it tell? Rules for "unsure" frames, measured
+against the written notes of the études.
+
+    .venv/bin/python experiments/pitch_certainty.py track --out tracks.npz [--selection]
+        [--etudes NAME ...] [--voices sf:NAME ...]
+    .venv/bin/python experiments/pitch_certainty.py rules tracks.npz
+
+`track` renders every étude in each soundfont through its drawn recording chain (as
+benchmarks/bench_unseen.py does) and stores the written f0, the steady frames, and CREPE full's
+and tiny's f0, voicing and confidence. `rules` prints, per rule, the share of the voiced steady
+frames it calls unsure and how often the remaining ("sure") frames are within 50 cents of the
+written note, overall and in the worst piece. With --selection the training fonts play (the set
+on which a rule may be chosen); without it the evaluation-only fonts, for measuring one. The
+check's rule (`VerdictConfig.unsure_below`) is the confidence one chosen here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from elgar_phys.core.pitch import within_cents
+from elgar_phys.evaluation.unseen import (
+    EVALUATION_VOICES,
+    SELECTION_VOICES,
+    STEADY_TOLERANCE_CENTS,
+    UnseenConfig,
+    render_piece,
+)
+
+
+def track(args: argparse.Namespace) -> int:
+    from elgar_phys.audio.f0 import PitchConfig, estimate_f0
+    from elgar_phys.synth.etudes import etude_names
+    from elgar_phys.synth.phrases import steady_frames
+
+    voices = args.voices or list(SELECTION_VOICES if args.selection else EVALUATION_VOICES)
+    config = UnseenConfig(voices=tuple(voices), role="selection" if args.selection
+                          else "evaluation")
+    out: dict[str, np.ndarray] = {}
+    names = []
+    for etude in args.etudes or etude_names():
+        for voice in voices:
+            piece = render_piece(etude, voice, config)
+            key = f"{etude}|{voice}"
+            names.append(key)
+            out[f"{key}|written"] = piece.plan.controls.f0_hz.astype(np.float32)
+            out[f"{key}|steady"] = steady_frames(piece.plan.controls)
+            for model in ("full", "tiny"):
+                t = estimate_f0(piece.audio, piece.sample_rate, PitchConfig(model=model))
+                out[f"{key}|{model}_f0"] = t.f0_hz
+                out[f"{key}|{model}_conf"] = t.confidence
+                out[f"{key}|{model}_voiced"] = t.voiced
+            print(f"  {key}", flush=True)
+    out["names"] = np.array(names)
+    np.savez_compressed(args.out, **out)
+    return 0
+
+
+RULES = {
+    "none": lambda d: np.zeros_like(d["full_voiced"]),
+    "confidence < 0.7": lambda d: d["full_conf"] < 0.7,
+    "confidence < 0.8": lambda d: d["full_conf"] < 0.8,
+    "full and tiny disagree": lambda d: ~within_cents(d["full_f0"], d["tiny_f0"],
+                                                      STEADY_TOLERANCE_CENTS),
+    "disagree or confidence < 0.7": lambda d: ~within_cents(d["full_f0"], d["tiny_f0"],
+                                                            STEADY_TOLERANCE_CENTS)
+    | (d["full_conf"] < 0.7),
+}
+
+
+def rules(args: argparse.Namespace) -> int:
+    data = np.load(args.tracks, allow_pickle=False)
+    names = [str(n) for n in data["names"]]
+    print("| rule | unsure % of voiced steady frames | sure frames right % | worst piece % "
+          "| pieces under 97 % |")
+    print("| --- | ---: | ---: | ---: | ---: |")
+    for rule, flag in RULES.items():
+        right = total = unsure = voiced_all = 0
+        worst, under = 1.0, 0
+        for key in names:
+            d = {k: data[f"{key}|{k}"] for k in ("written", "steady", "full_f0", "full_conf",
+                                                  "full_voiced", "tiny_f0")}
+            n = min(len(d["written"]), len(d["full_f0"]))
+            d = {k: v[:n] for k, v in d.items()}
+            voiced = d["steady"] & d["full_voiced"]
+            sure = voiced & ~flag(d)
+            ok = within_cents(d["full_f0"], d["written"], STEADY_TOLERANCE_CENTS)
+            voiced_all += voiced.sum()
+            unsure += (voiced & ~sure).sum()
+            right += (ok & sure).sum()
+            total += sure.sum()
+            if sure.any():
+                share = (ok & sure).sum() / sure.sum()
+                worst = min(worst, share)
+                under += share < 0.97
+        print(f"| {rule} | {100 * unsure / max(voiced_all, 1):.1f} | "
+              f"{100 * right / max(total, 1):.1f} | {100 * worst:.1f} | {under} of "
+              f"{len(names)} |")
+    return 0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("track")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--selection", action="store_true")
+    p.add_argument("--etudes", nargs="+")
+    p.add_argument("--voices", nargs="+")
+    p.set_defaults(func=track)
+    p = sub.add_parser("rules")
+    p.add_argument("tracks", type=Path)
+    p.set_defaults(func=rules)
+    args = parser.parse_args()
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_batch.py                  # 20 recordings of 3 s, DDIM 10
     .venv/bin/python benchmarks/bench_batch.py --count 5 --seconds 2 --steps 4 --no-check
+    .venv/bin/python benchmarks/bench_batch.py --together 1 8 --no-check --no-single
 
 The recordings are benchmarks/bench_generate.py's synthetic ones (the project's bowed voice, a
 different seed each). Both sides run the same settings and the check of each motion against
@@ -48,6 +49,11 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=10, help="DDIM steps (both sides)")
     parser.add_argument("--no-check", action="store_true", help="generate only")
     parser.add_argument("--jobs", type=int, default=1, help="the batch's worker processes")
+    parser.add_argument("--together", type=int, nargs="+", default=[1], metavar="N",
+                        help="the batch's recordings per DDIM loop; one batch run each")
+    parser.add_argument("--device", default="cpu", help="both sides' --device")
+    parser.add_argument("--no-single", action="store_true",
+                        help="time the batch runs only (no separate calls)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -55,21 +61,28 @@ def main() -> None:
         src.mkdir()
         for i in range(args.count):
             synthetic_recording(args.seconds, src / f"take{i:02d}.wav", seed=i)
-        common = ["--steps", str(args.steps)] + (["--no-check"] if args.no_check else [])
-
-        batch = _generate([str(src), "-o", str(tmp / "batch"), "--jobs", str(args.jobs),
-                           *common], tmp / "cache_batch")
+        common = ["--steps", str(args.steps), "--device", args.device] + (
+            ["--no-check"] if args.no_check else [])
+        batches = {}
+        for n in args.together:
+            # A fresh pitch cache each: no run reads f0 that another computed.
+            batches[n] = _generate([str(src), "-o", str(tmp / f"batch{n}"), "--jobs",
+                                    str(args.jobs), "--together", str(n), *common],
+                                   tmp / f"cache_batch{n}")
         single = 0.0
-        (tmp / "single").mkdir()
-        for wav in sorted(src.iterdir()):
-            single += _generate([str(wav), "-o", str(tmp / "single" / f"{wav.stem}.npz"),
-                                 *common], tmp / "cache_single")
+        if not args.no_single:
+            (tmp / "single").mkdir()
+            for wav in sorted(src.iterdir()):
+                single += _generate([str(wav), "-o", str(tmp / "single" / f"{wav.stem}.npz"),
+                                     *common], tmp / "cache_single")
     check = "without" if args.no_check else "with"
     print(f"{args.count} recordings of {args.seconds:g} s, DDIM {args.steps}, {check} the "
-          f"check, {os.cpu_count()} CPU cores")
-    print(f"  one `generate DIR` (--jobs {args.jobs}): {batch:7.1f} s")
-    print(f"  {args.count} separate `generate` calls:   {single:7.1f} s")
-    print(f"  ratio: {single / batch:.2f}x")
+          f"check, {args.device}, {os.cpu_count()} CPU cores")
+    for n, seconds in batches.items():
+        ratio = f", {single / seconds:.2f}x the separate calls" if single else ""
+        print(f"  one `generate DIR --jobs {args.jobs} --together {n}`: {seconds:7.1f} s{ratio}")
+    if single:
+        print(f"  {args.count} separate `generate` calls: {single:7.1f} s")
 
 
 if __name__ == "__main__":

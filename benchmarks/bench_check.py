@@ -2,13 +2,15 @@
 same distance queries done frame by frame with trimesh, measured side by side in one run.
 
     python benchmarks/bench_check.py [--motion M.npz --bow B.npz] [--frames 5400] [--repeat 3]
-                                  [--threads N]
+                                  [--threads N] [--device cpu|cuda] [--trimesh-frames 0]
 
 Without --motion it uses the shared real sample when present, else the built-in demo motion;
 it is tiled (back and forth) to each requested length. 5400 frames = 3 minutes at 30 fps.
 The full check is timed with one thread and with N (default: one per core) side by side; the
 CPU seconds the process used are printed beside the wall time, as they hardly depend on what
-else the machine runs.
+else the machine runs. `--device` is the check's warp device (CheckConfig.device: the MuJoCo
+replay, FK and metrics stay on the CPU); `--trimesh-frames 0` skips the trimesh loop (it needs
+rtree, which a bare GPU machine lacks).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from elgar_phys.scene.queries import (
     NECK_PARTS,
     penetration_by_class,
 )
-from elgar_phys.scene.warp_runtime import default_device
+from elgar_phys.scene.warp_runtime import warp_device
 
 ROOT = Path(__file__).resolve().parents[1]
 SPD = ROOT.parent / "shared" / "reference" / "spd_cello01"
@@ -63,14 +65,14 @@ def tile(m: Motion, n: int) -> Motion:
                   bow_dir=m.bow_dir[idx], f0=f0)
 
 
-def compile_seconds() -> float:
+def compile_seconds(device: str = "cpu") -> float:
     """First query in a fresh process with an empty kernel cache, minus the same with a warm one."""
     code = ("import time; t=time.perf_counter(); import numpy as np; "
-            "from elgar_phys.scene.queries import cello_sdfs; s=cello_sdfs(); "
+            f"from elgar_phys.scene.queries import cello_sdfs; s=cello_sdfs(None, {device!r}); "
             "s['all'].capsule_clearance(np.zeros((1,3)), np.ones((1,3)), 0.01); "
             "from elgar_phys.scene.kernels import segment_distance; "
-            "segment_distance(np.zeros((1,3)),np.ones((1,3)),np.zeros((1,3)),np.ones((1,3))); "
-            "print(time.perf_counter()-t)")
+            "segment_distance(np.zeros((1,3)),np.ones((1,3)),np.zeros((1,3)),np.ones((1,3)), "
+            f"device={device!r}); print(time.perf_counter()-t)")
 
     def run(cache: str) -> float:
         env = dict(os.environ, WARP_CACHE_PATH=cache)
@@ -113,14 +115,16 @@ def trimesh_per_frame(posed, layout, frames: np.ndarray) -> float:
     return (time.perf_counter() - t0) / len(frames)
 
 
-def bench_length(m: Motion, threads: int, repeat: int, trimesh_frames: int) -> None:
+def bench_length(m: Motion, threads: int, repeat: int, trimesh_frames: int,
+                 device: str = "cpu") -> None:
     """Time one motion: full check with `threads` and with one, its parts, and trimesh."""
     n = m.num_frames
     geom = default_cello()
     targets = targets_from_f0(m.f0)
 
     def timed(**cfg):
-        return best_of(lambda: check_motion(m, targets, config=CheckConfig(**cfg)), repeat)
+        return best_of(lambda: check_motion(m, targets, config=CheckConfig(**cfg, device=device)),
+                       repeat)
 
     full = timed(threads=threads)
     serial = timed(threads=1)
@@ -130,10 +134,9 @@ def bench_length(m: Motion, threads: int, repeat: int, trimesh_frames: int) -> N
     layout = primitive_layout(BodyModel.from_betas(m.betas, dtype=torch.float64))
     posed = pose_primitives(fk, layout, torch.as_tensor(m.bow_dir), geom.bow_stick_side)
     played = np.full(n, 3)
-    kernels = best_of(lambda: penetration_by_class(posed, layout, played, geom), repeat)
-    frames = np.linspace(0, n - 1, trimesh_frames).astype(int)
-    per_frame = trimesh_per_frame(posed, layout, frames)
-    print(f"{n} frames ({n / m.fps:.0f} s of motion), wall s / process CPU s:")
+    kernels = best_of(lambda: penetration_by_class(posed, layout, played, geom, device=device),
+                      repeat)
+    print(f"{n} frames ({n / m.fps:.0f} s of motion), warp on {device}, wall s / process CPU s:")
     print(f"  full check, {threads} threads {full[0]:6.2f} / {full[1]:5.2f}   "
           f"{n / full[0]:7.0f} frames/s")
     print(f"  full check, 1 thread    {serial[0]:6.2f} / {serial[1]:5.2f}   "
@@ -142,6 +145,10 @@ def bench_length(m: Motion, threads: int, repeat: int, trimesh_frames: int) -> N
           f"{serial[1] - no_mj[1]:5.2f}   (replay, contacts, chair distance)")
     print(f"    warp queries          {kernels[0]:6.2f} / {kernels[1]:5.2f}   "
           f"{n / kernels[0]:7.0f} frames/s")
+    if trimesh_frames < 1:
+        return
+    frames = np.linspace(0, n - 1, trimesh_frames).astype(int)
+    per_frame = trimesh_per_frame(posed, layout, frames)
     print(f"  trimesh per frame       {per_frame * n:6.0f}          (mesh queries only, "
           f"{per_frame * 1e3:.0f} ms/frame over {len(frames)} frames)")
     print(f"  speed-up of the warp kernels over the trimesh loop: "
@@ -155,19 +162,23 @@ def main() -> None:
     parser.add_argument("--frames", type=int, nargs="+", default=[5400])
     add_repeats(parser, 3)
     parser.add_argument("--trimesh-frames", type=int, default=5,
-                        help="frames timed for the trimesh loop (it is slow)")
+                        help="frames timed for the trimesh loop (it is slow; 0: skip it)")
+    parser.add_argument("--device", default="cpu",
+                        help="the check's warp device: cpu | cuda | cuda:N (default cpu)")
     parser.add_argument("--threads", type=int, default=None,
                         help="threads of the parallel check (default: one per core)")
     args = parser.parse_args()
     threads = CheckConfig(threads=args.threads).resolved_threads()
     base = load_motion(args.motion, bow=args.bow) if args.motion else default_motion()
-    print(f"warp device: {default_device()}; cpu cores: {os.cpu_count()}; "
+    device = warp_device(args.device)
+    print(f"warp device: {device}; cpu cores: {os.cpu_count()}; "
           f"load average before: {os.getloadavg()[0]:.1f}")
-    print(f"kernel compile (empty cache, excluded below): {compile_seconds():.1f} s")
+    print(f"kernel compile (empty cache, excluded below): {compile_seconds(device):.1f} s")
     warm = tile(base, 64)
-    check_motion(warm, targets_from_f0(warm.f0))  # build scene and SDFs, load kernels
+    # Build the scene and SDFs, load the kernels.
+    check_motion(warm, targets_from_f0(warm.f0), config=CheckConfig(device=device))
     for n in args.frames:
-        bench_length(tile(base, n), threads, args.repeats, args.trimesh_frames)
+        bench_length(tile(base, n), threads, args.repeats, args.trimesh_frames, device)
     print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 

@@ -1,11 +1,16 @@
-"""Refinement time per second of motion on the CPU, for both SDF modes, in one run.
+"""Refinement time per second of motion, for both SDF modes, in one run.
 
     python benchmarks/bench_refine.py [--seconds 10] [--steps 40] [--threads 1]
+                                      [--device cpu|cuda] [--budget 300]
 
 The built-in demo performance is tiled back and forth to the requested length and its audio
 targets are shifted a semitone up on every other note, so the left hand has work to do in every
 stopped note; each mode then runs exactly `--steps` L-BFGS iterations (no early stop). Kernel
-compilation and imports are excluded (one warm-up refinement of a second first).
+compilation and imports are excluded (one warm-up refinement of a second first). `--device`
+is RefineConfig.device (torch FK and objective, their warp queries and the checks' warp
+queries). `--budget N` adds a row for the solve as `elgar-phys refine` runs it: tangent-plane
+SDF costs, a check every 20 steps from the first, stopped once the refinement's thresholds
+hold, at most N steps.
 
     python benchmarks/bench_refine.py --generate [--audio demo PATH ...] [--max-seconds 20]
 
@@ -146,6 +151,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N (default cpu)")
+    ap.add_argument("--budget", type=int, default=0,
+                    help="also time the solve as `elgar-phys refine` runs it, with this step "
+                    "budget (0: not)")
     add_threads(ap, 1)
     g = ap.add_argument_group("--generate: generate --refine against plain generation")
     g.add_argument("--generate", action="store_true")
@@ -168,25 +177,41 @@ def main() -> None:
     if args.generate:
         bench_generate(args)
         return
+    device = args.device
     warm = tiled_demo(30)
-    refine_motion(warm, shifted_targets(warm), RefineConfig(steps=5, stop_when_passing=False))
+    for mode in ("tape", "linear"):  # kernels of both modes, SDFs and (CUDA) start-up
+        refine_motion(warm, shifted_targets(warm), RefineConfig(
+            steps=5, stop_when_passing=False, device=device,
+            objective=ObjectiveConfig(sdf_mode=mode)))
     m = tiled_demo(int(round(args.seconds * 30)))
     targets = shifted_targets(m)
-    print(f"{m.num_frames} frames ({m.duration_s:.1f} s), {args.steps} steps, "
-          f"{args.threads} torch thread(s)")
+    where = device if device == "cpu" else f"{device} ({torch.cuda.get_device_name(device)})"
+    print(f"{m.num_frames} frames ({m.duration_s:.1f} s), {args.steps} steps, on {where}, "
+          f"{torch.get_num_threads()} torch thread(s)")
     print(f"{'SDF mode':<8} {'seconds':>8} {'s per s of motion':>18} {'ms per step':>12} "
           f"{'check after':>12}")
     for mode in ("tape", "linear"):
         config = RefineConfig(steps=args.steps, check_every=args.steps, min_steps=args.steps,
                               stop_when_passing=False, exact_rounds=0,
-                              objective=ObjectiveConfig(sdf_mode=mode))
-        start = time.perf_counter()
-        _, info = refine_motion(m, targets, config)
-        sec = time.perf_counter() - start
-        verdict = "pass" if info.passed else f"{len(info.report.failures)} fails"
+                              objective=ObjectiveConfig(sdf_mode=mode), device=device)
+        sec, info, verdict = _timed_refine(m, targets, config)
         print(f"{mode:<8} {sec:8.2f} {sec / m.duration_s:18.2f} "
               f"{1e3 * sec / args.steps:12.1f} {verdict:>12}")
+    if args.budget > 0:  # cli/refine.py's RefineConfig
+        config = RefineConfig(steps=args.budget, min_steps=0,
+                              objective=ObjectiveConfig(sdf_mode="linear"), device=device)
+        sec, info, verdict = _timed_refine(m, targets, config)
+        print(f"as `elgar-phys refine` (linear, check every 20, stop once passing, budget "
+              f"{args.budget}): {sec:.2f} s, {info.steps} steps, {verdict}")
 
+
+
+def _timed_refine(motion, targets, config):
+    """(wall seconds, RefineInfo, verdict word) of one refinement."""
+    start = time.perf_counter()
+    _, info = refine_motion(motion, targets, config)
+    sec = time.perf_counter() - start
+    return sec, info, "pass" if info.passed else f"{len(info.report.failures)} fails"
 
 if __name__ == "__main__":
     main()

@@ -139,6 +139,24 @@ def test_jobs_give_the_motions_of_one_process(checkpoint, tmp_path, capsys):
         assert np.array_equal(a.poses, b.poses)
 
 
+def test_recordings_sampled_together_give_the_motions_of_one_at_a_time(checkpoint, tmp_path):
+    """--together shares the denoiser's batches; each motion is still the one it gets alone,
+    a silent recording still rests and an unreadable one is still reported by name."""
+    src = tmp_path / "in"
+    wavs = _recordings(src, seconds=(1.2, 2.5, 1.5))
+    write_wav(src / "silence.wav", np.zeros(SR), SR)
+    (src / "broken.wav").write_bytes(b"RIFF....WAVEfmt not really")
+    assert main(_argv(src, tmp_path / "one", checkpoint, "--no-check", "--together", "1")) == 1
+    assert main(_argv(src, tmp_path / "all", checkpoint, "--no-check", "--together", "8")) == 1
+    for w in [*wavs, src / "silence.wav"]:
+        a = load_motion(tmp_path / "one" / f"{w.stem}.npz")
+        b = load_motion(tmp_path / "all" / f"{w.stem}.npz")
+        np.testing.assert_allclose(b.poses, a.poses, atol=1e-4)
+        np.testing.assert_allclose(b.bow_dir, a.bow_dir, atol=1e-4)
+    summary = json.loads((tmp_path / "all" / "summary.json").read_text())
+    assert [f["status"] for f in summary["files"] if "broken" in f["input"]] == ["error"]
+
+
 def test_a_run_killed_half_way_resumes_without_redoing_finished_files(checkpoint, tmp_path):
     src = tmp_path / "in"
     wavs = _recordings(src, seconds=(1.0, 3.0, 3.0, 3.0))

@@ -9,7 +9,7 @@ import torch
 
 from elgar_phys.model.denoiser import Denoiser, DenoiserConfig, EncodedAudio
 from elgar_phys.model.diffusion import Diffusion, DiffusionConfig
-from elgar_phys.model.longform import blend_weights, sample_long, window_starts
+from elgar_phys.model.longform import blend_weights, sample_long, sample_many, window_starts
 
 torch.set_num_threads(1)
 A = 6
@@ -197,6 +197,26 @@ def test_long_form_is_reproducible() -> None:
     b = sample_long(model, d, f, window=30, overlap=20, steps=3,
                     generator=torch.Generator().manual_seed(1))
     torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_recordings_sampled_together_are_each_the_one_sampled_alone() -> None:
+    """Timelines end to end in one loop: no frame of one recording leaks into another's, and
+    each keeps its own generator's noise, so each equals its own `sample_long`."""
+    d, model = Diffusion(), _model(8)
+    lengths = (25, 70, 41)  # one window, several, and a last one past the end
+    feats = [torch.randn(n, A, generator=torch.Generator().manual_seed(n)) for n in lengths]
+    kw = dict(window=30, overlap=20, steps=3, guidance=1.5)
+    alone = [sample_long(model, d, f, generator=torch.Generator().manual_seed(3),
+                         chunk_windows=64, batch_windows=4, **kw) for f in feats]
+    together = sample_many(model, d, feats, [torch.Generator().manual_seed(3) for _ in feats],
+                           batch_windows=5, **kw)
+    assert [x.shape for x in together] == [(n, 309) for n in lengths]
+    for a, b in zip(alone, together, strict=True):
+        torch.testing.assert_close(b, a, atol=1e-5, rtol=1e-5)
+    # Another neighbour changes nothing of the first recording's sample.
+    swapped = sample_many(model, d, [feats[0], feats[2]],
+                          [torch.Generator().manual_seed(3) for _ in range(2)], **kw)
+    torch.testing.assert_close(swapped[0], alone[0], atol=1e-5, rtol=1e-5)
 
 
 def test_config_round_trip() -> None:

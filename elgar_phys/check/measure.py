@@ -63,6 +63,9 @@ class CheckConfig:
     # CPU threads: the mesh queries split their frames over them and the MuJoCo replay runs
     # beside them (both release the GIL). None: one per available core; 1: all in sequence.
     threads: int | None = None
+    # Where the warp mesh and segment queries run: "cpu", "cuda" or "cuda:N". FK and the
+    # metrics stay on the CPU in float64, and MuJoCo is a CPU library, so the replay does too.
+    device: str = "cpu"
 
     def resolved_threads(self) -> int:
         if self.threads is not None:
@@ -358,7 +361,7 @@ def _physics(motion: Motion, body: BodyModel, layout: PrimitiveLayout,
             bow = None if sub.bow_dir is None else torch.as_tensor(sub.bow_dir)
             posed = pose_primitives(fk, layout, bow, geom.bow_stick_side)
             depth_parts.append(penetration_by_class(posed, layout, played[start:stop], geom,
-                                                    threads=threads))
+                                                    threads=threads, device=config.device))
             sole = np.concatenate([posed.capsule_a[:, feet].numpy(),
                                    posed.capsule_b[:, feet].numpy()], axis=1)
             sole[..., 2] -= sole_drop

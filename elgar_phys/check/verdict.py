@@ -23,6 +23,7 @@ class VerdictConfig:
     pitch_model: str = "full"  # the check's tracker: torchcrepe "full" or "tiny"
     # See elgar_phys.audio.targets; None: all frames count.
     unsure_below: float | None = UNSURE_BELOW
+    device: str = "cpu"  # the check's warp queries (CheckConfig.device)
 
 
 def check_against(motion: Motion, audio: str | Path | None = None,
@@ -48,5 +49,6 @@ def check_against(motion: Motion, audio: str | Path | None = None,
                  "voiced frames): the pitch figures are not measured and the check fails")
     else:
         targets = targets_for_motion(motion)
-    return check_motion(motion, targets, reference, CheckConfig(with_mujoco=config.with_mujoco),
+    return check_motion(motion, targets, reference,
+                        CheckConfig(with_mujoco=config.with_mujoco, device=config.device),
                         thresholds, name=name)

@@ -35,6 +35,9 @@ def register(subparsers) -> None:
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
     p.add_argument("--no-mujoco", action="store_true",
                    help="skip the MuJoCo replay (no chair check, no cross-check column)")
+    p.add_argument("--device", default="cpu",
+                   help="cpu | cuda | cuda:N: where the warp distance queries run (the MuJoCo "
+                        "replay, FK and metrics stay on the CPU)")
     p.set_defaults(func=run)
 
 
@@ -69,26 +72,34 @@ def _check_one(job: dict):
         reference = load_motion(job["reference"]) if job["reference"] else None
         return check_against(
             motion, job["audio"], reference, job["thresholds"],
-            VerdictConfig(with_mujoco=not job["no_mujoco"], pitch_model=job["pitch_model"]),
+            VerdictConfig(with_mujoco=not job["no_mujoco"], pitch_model=job["pitch_model"],
+                          device=job.get("device", "cpu")),
             name=Path(job["motion"]).name, motion_path=job["motion"],
             warn=lambda line: print(line, file=sys.stderr)), None
     except (MotionError, AudioError, UsageError) as err:
         return None, str(err)
 
 
-def _run_checks(jobs: list[dict], workers: int) -> list[tuple]:
-    """(report, error) per job, in order; several jobs run in worker processes.
+def _run_checks(jobs: list[dict], workers: int, spawn: bool = False) -> list[tuple]:
+    """(report, error) per job, in order; several jobs run in worker processes (started
+    afresh with `spawn`: a forked process cannot use CUDA).
 
     A worker that dies (a native fault) takes its pool down; the jobs without a result then
     run again in a process each, so the others still get their report and the one that
     crashed is named."""
     if workers == 1:
         return [_check_one(j) for j in jobs]
+    import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
+    context = multiprocessing.get_context("spawn") if spawn else None
+
+    def processes(n: int) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=n, mp_context=context)
+
     results: list[tuple | None] = [None] * len(jobs)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with processes(workers) as pool:
         futures = [pool.submit(_check_one, j) for j in jobs]
         for i, future in enumerate(futures):
             try:
@@ -97,7 +108,7 @@ def _run_checks(jobs: list[dict], workers: int) -> list[tuple]:
                 pass
     for i, job in enumerate(jobs):
         if results[i] is None:
-            with ProcessPoolExecutor(max_workers=1) as alone:
+            with processes(1) as alone:
                 try:
                     results[i] = alone.submit(_check_one, job).result()
                 except BrokenProcessPool:
@@ -133,12 +144,16 @@ def run(args: argparse.Namespace) -> int:
             check_output(args.plot / "x", *files)
     jobs = [dict(motion=str(f), bow=args.bow, reference=args.reference,
                  audio=args.audio if args.audio else _sibling_audio(f),
-                 pitch_model=args.pitch_model, no_mujoco=args.no_mujoco, thresholds=thresholds)
+                 pitch_model=args.pitch_model, no_mujoco=args.no_mujoco, thresholds=thresholds,
+                 device=args.device)
             for f in files]
     if args.jobs is not None and args.jobs < 1:
         raise UsageError("--jobs must be at least 1")
-    workers = max(1, min(len(jobs), args.jobs or os.cpu_count() or 1))
-    results = _run_checks(jobs, workers)
+    on_gpu = args.device != "cpu"
+    # One GPU serves the motions one after another unless --jobs asks for more processes.
+    default_jobs = 1 if on_gpu else os.cpu_count() or 1
+    workers = max(1, min(len(jobs), args.jobs or default_jobs))
+    results = _run_checks(jobs, workers, spawn=on_gpu)
     errors = [e for _, e in results if e is not None]
     reports = [r for r, _ in results if r is not None]
     for r in reports:

@@ -25,8 +25,9 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.audio is not None and (args.audio.is_dir() or args.audio.suffix.lower() == ".txt"):
         return _run_batch(args)
-    if args.jobs is not None:
-        raise UsageError("--jobs applies to a folder or a .txt list of recordings")
+    for flag, given in (("--jobs", args.jobs), ("--together", args.together)):
+        if given is not None:
+            raise UsageError(f"{flag} applies to a folder or a .txt list of recordings")
     out = Path(args.output)
     if out.suffix != ".npz":
         raise UsageError(f"{out}: the motion file must end in .npz")
@@ -99,14 +100,15 @@ def _run_batch(args: argparse.Namespace) -> int:
         raise UsageError(f"{out}: a batch writes into a folder, and this is a file")
     if not out.parent.is_dir():
         raise UsageError(f"{out.parent}: output folder's parent does not exist")
-    if args.jobs is not None and args.jobs < 1:
-        raise UsageError("--jobs must be at least 1")
+    for flag, given in (("--jobs", args.jobs), ("--together", args.together)):
+        if given is not None and given < 1:
+            raise UsageError(f"{flag} must be at least 1")
     recordings = batch_inputs(args.audio)
     generate = _generate_config(args)
     checkpoint = resolve_checkpoint(args.checkpoint, args.config)
     config = BatchConfig(generate=generate, checkpoint=checkpoint, refine=args.refine,
                          check=not args.no_check, with_mujoco=not args.no_mujoco,
-                         jobs=args.jobs or 1)
+                         jobs=args.jobs or 1, files_together=args.together)
     start = time.perf_counter()
     results: list = [None] * len(recordings)
     width = len(str(len(recordings)))
@@ -179,7 +181,8 @@ def _check_table(motion, audio, out: Path, args: argparse.Namespace) -> str:
     from elgar_phys.check.report import format_report
     from elgar_phys.check.verdict import VerdictConfig, check_against
 
-    report = check_against(motion, audio, config=VerdictConfig(with_mujoco=not args.no_mujoco),
+    report = check_against(motion, audio, config=VerdictConfig(with_mujoco=not args.no_mujoco,
+                                                               device=args.device),
                            name=out.name, motion_path=out, warn=_warn_line)
     if args.json is not None:
         from elgar_phys.check.report import write_json
@@ -270,7 +273,9 @@ def register(subparsers) -> None:
     src.add_argument("--checkpoint", type=Path, default=None, help="checkpoint folder")
     p.add_argument("--features", type=Path, default=None,
                    help="precomputed (T, F) features .npy instead of audio")
-    p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
+    p.add_argument("--device", default="cpu",
+                   help="cpu | cuda | cuda:N: the model, the features, the refinement and the "
+                        "check's warp queries (the MuJoCo replay stays on the CPU)")
     p.add_argument("--precision", default="auto",
                    help="the denoiser's matrix work: auto (bfloat16 where the device runs it "
                         "natively), float32 or bfloat16")
@@ -304,4 +309,7 @@ def register(subparsers) -> None:
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="with a folder or list: recordings in N worker processes, each "
                         "loading the model once (default 1)")
+    p.add_argument("--together", type=int, default=None, metavar="N",
+                   help="with a folder or list: recordings sampled in one DDIM loop, their "
+                        "windows in shared batches (default 8 on a GPU, 1 on the CPU)")
     p.set_defaults(func=_run)

@@ -28,6 +28,9 @@ def register(subparsers) -> None:
                    "implied pitch 95 %%, the check's penetration limits)")
     p.add_argument("--no-mujoco", action="store_true",
                    help="skip the MuJoCo replay in the reports before and after")
+    p.add_argument("--device", default="cpu",
+                   help="cpu | cuda | cuda:N: the solve (torch FK, objective, warp queries) and "
+                        "the checks' warp queries (the MuJoCo replay stays on the CPU)")
     p.add_argument("--progress", action="store_true",
                    help="(the bar of rounds is drawn whenever stderr is a terminal; -q hides it)")
     p.set_defaults(func=run)
@@ -85,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         if targets is None:
             print(f"{args.motion}: no f0 or contacts and no --audio: refining the physics only",
                   file=sys.stderr)
-    report_config = CheckConfig(with_mujoco=not args.no_mujoco)
+    report_config = CheckConfig(with_mujoco=not args.no_mujoco, device=args.device)
     before = check_motion(motion, targets, config=report_config, thresholds=thresholds,
                           name=f"{args.motion.name} (before)")
     print(format_report(before))
@@ -94,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
     # real sample 43 s, implied pitch 97.0 %, against 68 s and 94.5 % with an exact query at
     # every step (experiments/refine_reference.py --sdf-mode linear|tape).
     config = RefineConfig(steps=args.steps, min_steps=0, thresholds=thresholds,
-                          objective=ObjectiveConfig(sdf_mode="linear"), progress=True)
+                          objective=ObjectiveConfig(sdf_mode="linear"), progress=True,
+                          device=args.device)
     refined, info = refine_motion(motion, targets, config)
     save_motion(refined, out)
     after = check_motion(refined, targets, config=report_config, thresholds=thresholds,

@@ -184,9 +184,12 @@ class Diffusion:
                   eta: float = 0.0, generator: torch.Generator | None = None,
                   known: torch.Tensor | None = None, known_mask: torch.Tensor | None = None,
                   x0_guidance: X0Guidance | None = None, x0_guidance_scale: float = 1.0,
-                  device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32
-                  ) -> torch.Tensor:
-        """The DDIM loop around any x0 predictor (one window, or a fused timeline of windows)."""
+                  device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32,
+                  initial: torch.Tensor | None = None) -> torch.Tensor:
+        """The DDIM loop around any x0 predictor (one window, or a fused timeline of windows).
+
+        `initial`: x_T itself (of `shape`), drawn by the caller, in place of the generator's
+        first draw: several timelines sampled as one keep the noise each would draw alone."""
         def randn() -> torch.Tensor:
             return torch.randn(shape, generator=generator, device=device, dtype=dtype)
 
@@ -197,7 +200,7 @@ class Diffusion:
             known_mask = known_mask.to(device=device, dtype=dtype)
         ts = self.ddim_timesteps(steps)
         B = shape[0]
-        x = randn()
+        x = randn() if initial is None else initial.to(device=device, dtype=dtype)
         for i, t_now in enumerate(ts):
             t_prev = ts[i + 1] if i + 1 < len(ts) else -1
             t_vec = torch.full((B,), t_now, dtype=torch.long, device=device)

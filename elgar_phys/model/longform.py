@@ -59,15 +59,18 @@ def blend_weights(window: int, overlap: int, device=None, dtype=torch.float32) -
 
 
 class _Timeline:
-    """Windows of one chunk on a shared timeline: extraction and weighted fusion."""
+    """Windows on a shared timeline: extraction and weighted fusion. `offsets` are the windows'
+    first frames on it; a frame is fused from the windows that cover it only, so timelines of
+    several recordings laid end to end stay apart."""
 
-    def __init__(self, starts: list[int], window: int, overlap: int, device, dtype):
-        self.offsets = torch.tensor(starts, device=device) - starts[0]
-        self.length = int(self.offsets[-1]) + window
+    def __init__(self, offsets: list[int], length: int, window: int, overlap: int, device,
+                 dtype):
+        self.offsets = torch.tensor(offsets, device=device)
+        self.length = length
         self.index = self.offsets[:, None] + torch.arange(window, device=device)[None]  # (K, W)
         self.weights = blend_weights(window, overlap, device, dtype)
         norm = torch.zeros(self.length, device=device, dtype=dtype)
-        norm.index_add_(0, self.index.reshape(-1), self.weights.repeat(len(starts)))
+        norm.index_add_(0, self.index.reshape(-1), self.weights.repeat(len(offsets)))
         self.norm = norm
 
     def windows(self, x: torch.Tensor) -> torch.Tensor:
@@ -149,27 +152,13 @@ def _sample_chunk(model: Denoiser, diffusion: Diffusion, feats: torch.Tensor, ou
     """Sample the windows at `starts` together and write the fused result into `out`; frames
     before `known_end` are final in `out` already and are in-painted as known."""
     dev, dtype = feats.device, feats.dtype
-    line = _Timeline(starts, window, overlap, dev, dtype)
     s0 = starts[0]
+    line = _Timeline([s - s0 for s in starts], starts[-1] - s0 + window, window, overlap, dev,
+                     dtype)
     chunk_feats = feats[s0:s0 + line.length]
     with torch.no_grad():
-        # Gathered per batch: (K, W, A) at once would be large for wide features (Jukebox).
-        encoded = [diffusion.encode_condition(
-            model, chunk_feats[line.index[b:b + batch_windows]], guidance)
-            for b in range(0, len(starts), batch_windows)]
-
-        def predict(x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-            wins = line.windows(x_t)
-            preds = []
-            for j, condition in enumerate(encoded):
-                sl = slice(j * batch_windows, (j + 1) * batch_windows)
-                xb = wins[sl]
-                tb = t[:1].expand(xb.shape[0])
-                preds.append(diffusion.guided_x0(model, xb, tb, condition, guidance))
-            return line.fuse(torch.cat(preds))
-
-        if cuda_graphs and dev.type == "cuda":
-            predict = GraphedPredictor(predict)
+        predict = _fused_predictor(model, diffusion, line, chunk_feats, guidance, batch_windows,
+                                   cuda_graphs)
         known = known_mask = None
         if known_end is not None:
             known = out[s0:s0 + line.length][None]
@@ -179,3 +168,82 @@ def _sample_chunk(model: Denoiser, diffusion: Diffusion, feats: torch.Tensor, ou
                                  generator, known, known_mask, x0_guidance, x0_guidance_scale,
                                  dev, dtype)
     out[s0:s0 + line.length] = x0[0]
+
+
+def _fused_predictor(model: Denoiser, diffusion: Diffusion, line: _Timeline,
+                     line_feats: torch.Tensor, guidance: float, batch_windows: int,
+                     cuda_graphs: bool) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """x_t of the timeline (1, L, D) -> its fused x0 estimate: every window through the model in
+    batches of `batch_windows`, with the audio of each batch encoded once for all steps."""
+    # Gathered per batch: (K, W, A) at once would be large for wide features (Jukebox).
+    encoded = [diffusion.encode_condition(
+        model, line_feats[line.index[b:b + batch_windows]], guidance)
+        for b in range(0, len(line.offsets), batch_windows)]
+
+    def predict(x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        wins = line.windows(x_t)
+        preds = []
+        for j, condition in enumerate(encoded):
+            xb = wins[j * batch_windows:(j + 1) * batch_windows]
+            tb = t[:1].expand(xb.shape[0])
+            preds.append(diffusion.guided_x0(model, xb, tb, condition, guidance))
+        return line.fuse(torch.cat(preds))
+
+    if cuda_graphs and line_feats.device.type == "cuda":
+        return GraphedPredictor(predict)
+    return predict
+
+
+def windows_needed(num_frames: int, window: int = 150, overlap: int = 120) -> int:
+    """How many windows `sample_long` samples for `num_frames` frames."""
+    return len(window_starts(num_frames, window, window - overlap))
+
+
+def sample_many(model: Denoiser, diffusion: Diffusion, features: list[torch.Tensor],
+                generators: list[torch.Generator], window: int = 150, overlap: int = 120,
+                steps: int = 50, guidance: float = GUIDANCE, batch_windows: int = 64,
+                cuda_graphs: bool = False) -> list[torch.Tensor]:
+    """`sample_long` of several recordings in one DDIM loop: their timelines laid end to end,
+    every window of all of them through the model together, so short recordings fill the
+    batches one alone would leave nearly empty.
+
+    Each recording must fit one chunk of `sample_long` (its whole timeline sampled at once) and
+    gets its own generator: its x_T is the draw `sample_long` would make with it, and DDIM with
+    eta = 0 draws nothing else, so each result is that recording's `sample_long` up to the
+    rounding of other batch shapes.
+    """
+    if len(features) != len(generators):
+        raise ValueError(f"{len(features)} recordings but {len(generators)} generators")
+    if not features:
+        return []
+    if not 0 <= overlap < window:
+        raise ValueError(f"overlap must be in [0, window), got {overlap}")
+    hop = window - overlap
+    dev, dtype = features[0].device, features[0].dtype
+    dim = model.config.motion_dim
+    offsets: list[int] = []
+    padded, noise, spans = [], [], []
+    base = 0
+    for f, g in zip(features, generators, strict=True):
+        if f.ndim != 2:
+            raise ValueError(f"features must be (T, A), got {tuple(f.shape)}")
+        starts = window_starts(f.shape[0], window, hop)
+        length = starts[-1] + window
+        # Past the end the audio repeats its last frame, as in `sample_long`.
+        padded.append(torch.cat([f, f[-1:].expand(length - f.shape[0], -1)]))
+        noise.append(torch.randn((1, length, dim), generator=g, device=dev, dtype=dtype))
+        offsets += [base + s for s in starts]
+        spans.append((base, f.shape[0]))
+        base += length
+    line = _Timeline(offsets, base, window, overlap, dev, dtype)
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            predict = _fused_predictor(model, diffusion, line, torch.cat(padded), guidance,
+                                       batch_windows, cuda_graphs)
+            x0 = diffusion.ddim_loop(predict, (1, base, dim), steps, 0.0, None, device=dev,
+                                     dtype=dtype, initial=torch.cat(noise, dim=1))
+    finally:
+        model.train(was_training)
+    return [x0[0, b:b + n] for b, n in spans]

@@ -272,9 +272,16 @@ def _string_excursions(chosen: np.ndarray, allowed: np.ndarray, max_frames: int)
 # ---- SDF pairs on an active set ----------------------------------------------------------------
 
 
-@lru_cache(maxsize=2)
-def refine_sdfs(geom: CelloGeometry, reach: float) -> dict[str, object]:
-    """Warp SDFs of the check's part groups with a reach past the thickest capsule."""
+def refine_sdfs(geom: CelloGeometry, reach: float, device: str = "cpu") -> dict[str, object]:
+    """Warp SDFs of the check's part groups with a reach past the thickest capsule, on
+    `device` ("cpu", "cuda", "cuda:N")."""
+    from elgar_phys.scene.warp_runtime import warp_device
+
+    return _refine_sdfs(geom, reach, warp_device(device))
+
+
+@lru_cache(maxsize=4)
+def _refine_sdfs(geom: CelloGeometry, reach: float, device: str) -> dict[str, object]:
     from elgar_phys.geometry.cello_mesh import cello_meshes
     from elgar_phys.scene.kernels import MeshSDF
     from elgar_phys.scene.queries import BODY_PARTS, NECK_PARTS, WINDING_ACCURACY
@@ -283,7 +290,7 @@ def refine_sdfs(geom: CelloGeometry, reach: float) -> dict[str, object]:
 
     def group(names) -> MeshSDF:
         return MeshSDF.from_trimesh(*[meshes[k] for k in names], max_dist=reach,
-                                    winding_accuracy=WINDING_ACCURACY)
+                                    winding_accuracy=WINDING_ACCURACY, device=device)
 
     return {"body": group(BODY_PARTS), "neck": group(NECK_PARTS), "all": group(meshes)}
 
@@ -690,7 +697,8 @@ class PhysicsObjective:
                samples: int) -> SDFPairs:
         if key not in self._sdf_pairs:
             cfg = self.config
-            sdf = refine_sdfs(self.geom, cfg.sdf_reach_m)[sdf_key]
+            # Warp queries where the FK runs: CUDA tensors reach them without a copy.
+            sdf = refine_sdfs(self.geom, cfg.sdf_reach_m, str(self.device))[sdf_key]
             self._sdf_pairs[key] = SDFPairs(
                 sdf, radius, np.broadcast_to(margin, np.shape(radius)), samples,
                 cfg.active_band_m, self.sdf_mode,

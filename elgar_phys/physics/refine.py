@@ -118,7 +118,9 @@ def blend_runs(x: torch.Tensor, runs: Sequence[tuple[int, int]]) -> torch.Tensor
 class RefineConfig:
     """Solver settings. The check runs every `check_every` steps (without MuJoCo: the chair is
     not moved) and the solve stops once it passes `thresholds` (the refinement's,
-    `Thresholds.refined`) after `min_steps`."""
+    `Thresholds.refined`) after `min_steps`. `device` ("cpu", "cuda", "cuda:N") holds the
+    solve: the torch FK and objective, their warp queries, and the warp queries of those
+    checks (`check.device` is set to it)."""
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     steps: int = 300
@@ -201,6 +203,7 @@ def refine_motion(motion: Motion, targets: PlayingTargets | None = None,
     config = config or RefineConfig()
     if motion.bow_dir is None:
         raise MotionError("refinement needs the bow: the motion has no bow_dir")
+    config = replace(config, check=replace(config.check, device=config.device))
     start = time.perf_counter()
     if targets is None:
         targets = _own_targets(motion)

@@ -7,8 +7,11 @@ both written atomically; a recording whose record exists, names its motion and w
 the same audio bytes and settings is done and is skipped, so a killed run resumes where it
 stopped. A recording that cannot be read is reported and skipped; the others go on.
 
-Windows are batched within each recording (the long-form sampler's chunks), not across
-recordings: the sampler fuses windows on one timeline per recording. `BatchConfig.jobs` runs
+Windows are batched across recordings too: `BatchConfig.files_together` recordings (each
+short enough for one chunk of the long-form sampler) are sampled in one DDIM loop, their
+timelines end to end, so the denoiser sees full batches where one short recording would leave
+them nearly empty; each keeps its own seed's noise, so its motion is the one it gets alone (up
+to rounding). Guided sampling (`refine`) samples each recording alone. `BatchConfig.jobs` runs
 recordings in worker processes, each with its own model load.
 """
 
@@ -21,6 +24,9 @@ from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from pathlib import Path
+
+import numpy as np
+import torch
 
 from elgar_phys.core import atomic
 from elgar_phys.core.inputs import AUDIO_SUFFIXES, InputError, read_bytes, read_json
@@ -42,10 +48,25 @@ class BatchConfig:
     check: bool = True  # check each motion against its recording (as `check --audio`)
     with_mujoco: bool = True  # the check's MuJoCo cross-check
     jobs: int = 1  # worker processes, each with its own model load
+    # Recordings sampled in one DDIM loop. None: 8 on a GPU, where a short recording's windows
+    # leave the batches nearly empty; 1 on the CPU, whose passes cost their rows.
+    files_together: int | None = None
 
     def __post_init__(self) -> None:
         if self.jobs < 1:
-            raise UsageError("jobs must be at least 1")
+            raise UsageError("BatchConfig.jobs must be at least 1")
+        if self.files_together is not None and self.files_together < 1:
+            raise UsageError("BatchConfig.files_together must be at least 1")
+
+    def recordings_together(self) -> int:
+        """`files_together` with the device's default filled in; 1 where sampling is guided."""
+        import torch
+
+        if self.refine and self.generate.guide.active:
+            return 1
+        if self.files_together is not None:
+            return self.files_together
+        return 1 if torch.device(self.generate.device).type == "cpu" else 8
 
     @cached_property
     def sampling_generate(self) -> GenerateConfig:
@@ -182,9 +203,12 @@ def done_result(recording: Path, out_dir: Path, config: BatchConfig) -> FileResu
 # --- one recording --------------------------------------------------------------------------
 
 def run_one(recording: Path, out_dir: Path, model, config: BatchConfig,
-            progress: Callable[[str, int, int], None] | None = None) -> FileResult:
+            progress: Callable[[str, int, int], None] | None = None,
+            features: np.ndarray | None = None, vectors: torch.Tensor | None = None
+            ) -> FileResult:
     """Generate, write and check one recording with a loaded model; errors of the recording
-    (unreadable audio, a motion the check refuses) come back as an "error" result."""
+    (unreadable audio, a motion the check refuses) come back as an "error" result.
+    `features`, `vectors`: its features and sample, where `run_group` made them already."""
     from elgar_phys.audio.decode import AudioError
     from elgar_phys.motion.file import MotionError
 
@@ -193,7 +217,8 @@ def run_one(recording: Path, out_dir: Path, model, config: BatchConfig,
     result = FileResult(str(recording), None, "error")
     report = None
     try:
-        report = _generate_and_check(recording, out, model, config, progress, result)
+        report = _generate_and_check(recording, out, model, config, progress, result,
+                                     features, vectors)
     except (UsageError, MotionError, AudioError) as err:
         result.error = " ".join(str(err).split())
     except OSError as err:
@@ -206,15 +231,17 @@ def run_one(recording: Path, out_dir: Path, model, config: BatchConfig,
 
 
 def _generate_and_check(recording: Path, out: Path, model, config: BatchConfig,
-                        progress, result: FileResult) -> dict | None:
+                        progress, result: FileResult, features: np.ndarray | None = None,
+                        vectors: torch.Tensor | None = None) -> dict | None:
     """Fills `result` as the work goes; returns the check's report as JSON (None unchecked)."""
     from elgar_phys.core.inputs import regular_file
     from elgar_phys.motion.file import load_motion, save_motion
     from elgar_phys.pipeline.generate import generate_detailed
 
     regular_file(recording, "recording")
-    generation = generate_detailed(recording, None, model, config.generate, refine=config.refine,
-                                   warn=result.warnings.append, progress=progress)
+    generation = generate_detailed(recording, features, model, config.generate,
+                                   refine=config.refine, warn=result.warnings.append,
+                                   progress=progress, vectors=vectors)
     save_motion(generation.motion, out)
     result.output, result.num_frames = str(out), generation.motion.num_frames
     result.status = "written"
@@ -224,7 +251,8 @@ def _generate_and_check(recording: Path, out: Path, model, config: BatchConfig,
 
     # The file as written, against the recording, as `check OUT --audio RECORDING` does.
     report = check_against(load_motion(out), recording,
-                           config=VerdictConfig(with_mujoco=config.with_mujoco),
+                           config=VerdictConfig(with_mujoco=config.with_mujoco,
+                                                  device=config.generate.device),
                            name=out.name, motion_path=out, warn=result.warnings.append)
     s = report.summary
     result.status = "passed" if report.passed else "failed"
@@ -272,11 +300,40 @@ def run_batch(recordings: list[Path], out_dir: Path, config: BatchConfig,
     out_dir.mkdir(parents=True, exist_ok=True)
     if config.jobs == 1 or len(todo) == 1:
         model = load_model(config)
-        for i in todo:
-            log.info("%s: generating", recordings[i].name)
-            yield i, run_one(recordings[i], out_dir, model, config, progress)
+        size = config.recordings_together()
+        for k in range(0, len(todo), size):
+            group = todo[k:k + size]
+            yield from zip(group, run_group([recordings[i] for i in group], out_dir, model,
+                                            config, progress), strict=True)
     else:
         yield from _in_workers(recordings, todo, out_dir, config)
+
+
+def run_group(recordings: list[Path], out_dir: Path, model, config: BatchConfig,
+              progress: Callable[[str, int, int], None] | None = None) -> Iterator[FileResult]:
+    """`run_one` of each recording, the playing ones sampled together first. A recording whose
+    features cannot be made here is left to `run_one`, which reports why."""
+    from elgar_phys.pipeline.generate import input_features, is_resting, sample_many_vectors
+
+    if len(recordings) == 1:
+        log.info("%s: generating", recordings[0].name)
+        yield run_one(recordings[0], out_dir, model, config, progress)
+        return
+    features: list[np.ndarray | None] = []
+    for r in recordings:
+        try:
+            features.append(input_features(model.feature_spec, r, device=config.generate.device))
+        except (UsageError, OSError):
+            features.append(None)
+    playing = [i for i, f in enumerate(features)
+               if f is not None and not is_resting(f, model.feature_spec)]
+    log.info("sampling %d recordings together", len(playing))
+    vectors: list[torch.Tensor | None] = [None] * len(recordings)
+    for i, v in zip(playing, sample_many_vectors(model, [features[i] for i in playing],
+                                                 config.generate), strict=True):
+        vectors[i] = v
+    for r, f, v in zip(recordings, features, vectors, strict=True):
+        yield run_one(r, out_dir, model, config, progress, f, v)
 
 
 def load_model(config: BatchConfig):

@@ -190,6 +190,12 @@ def f0_from_features(features: np.ndarray, spec) -> tuple[np.ndarray, np.ndarray
     return f0, voiced
 
 
+def is_resting(features: np.ndarray, spec) -> bool:
+    """No playing in these features (too few voiced frames): the performer rests, unsampled."""
+    pitch = f0_from_features(features, spec)
+    return pitch is not None and pitch[1].mean() < MIN_VOICED_SHARE
+
+
 def input_features(spec, audio: str | Path | None = None, features: str | Path | None = None,
                    device: str = "cpu", progress: Callable[[int, int], None] | None = None
                    ) -> np.ndarray:
@@ -234,6 +240,40 @@ def sample_motion_vectors(model: LoadedModel, features: np.ndarray, config: Gene
                         progress=progress, chunk_guidance=chunk_guidance,
                         cuda_graphs=config.cuda_graphs)
     return model.motion_normalizer.denormalize(x.float()).cpu()
+
+
+def sample_many_vectors(model: LoadedModel, features: list[np.ndarray], config: GenerateConfig
+                        ) -> list[torch.Tensor]:
+    """`sample_motion_vectors` of several recordings at once (unguided): those that fit one
+    chunk of windows share every denoiser pass (`model.longform.sample_many`), longer ones are
+    sampled alone. Each recording's sample is the one it gets alone, up to rounding."""
+    from elgar_phys.model.longform import sample_many, windows_needed
+
+    config = config.for_model(model)
+    device = torch.device(config.device)
+    window = int(model.denoiser.config.window)
+    overlap = min(config.overlap, window - 1)
+    chunk_windows, batch_windows = config.windows_at_once()
+    out: list[torch.Tensor | None] = [None] * len(features)
+    together = [i for i, f in enumerate(features)
+                if windows_needed(len(f), window, overlap) <= chunk_windows]
+    for i in sorted(set(range(len(features))) - set(together)):
+        out[i] = sample_motion_vectors(model, features[i], config)
+    if together:
+        audio, generators = [], []
+        for i in together:
+            audio.append(model.feature_normalizer.normalize(
+                torch.as_tensor(features[i], dtype=torch.float32).to(device)))
+            g = torch.Generator(device=device)
+            g.manual_seed(config.seed)
+            generators.append(g)
+        with torch.no_grad(), model.denoiser.computing_in(config.compute_dtype()) as denoiser:
+            xs = sample_many(denoiser, model.diffusion, audio, generators, window=window,
+                             overlap=overlap, steps=config.steps, guidance=config.guidance,
+                             batch_windows=batch_windows, cuda_graphs=config.cuda_graphs)
+        for i, x in zip(together, xs, strict=True):
+            out[i] = model.motion_normalizer.denormalize(x.float()).cpu()
+    return out
 
 
 def sampling_guidance(model: LoadedModel, targets, config: GenerateConfig):
@@ -325,11 +365,13 @@ def generate_detailed(audio: str | Path | None = None,
                       checkpoint: LoadedModel | str | Path | None = None,
                       config: GenerateConfig | None = None, refine: bool = False,
                       warn: Callable[[str], None] | None = None,
-                      progress: Callable[[str, int, int], None] | None = None) -> Generation:
+                      progress: Callable[[str, int, int], None] | None = None,
+                      vectors: torch.Tensor | None = None) -> Generation:
     """`generate` with what happened on the way; `progress(stage, done, total)` for
     "features" blocks, "sampling" windows and "refine" steps. `refine`: physics guidance of
     the sampler (`config.guide`, where the features give f0) and the post-hoc projection
-    (`config.refine_steps`)."""
+    (`config.refine_steps`). `vectors`: the unguided sample of these features, when the caller
+    sampled it with other recordings' (`sample_many_vectors`)."""
     config = config or GenerateConfig()
     timings: dict[str, float] = {}
     clock = time.perf_counter()
@@ -355,7 +397,7 @@ def generate_detailed(audio: str | Path | None = None,
     else:
         feats = input_features(spec, audio, features, config.device, stage("features"))
     pitch = f0_from_features(feats, spec)
-    resting = pitch is not None and pitch[1].mean() < MIN_VOICED_SHARE
+    resting = is_resting(feats, spec)
     if len(feats) / spec.fps <= MIN_SECONDS:
         warn(f"the recording lasts {len(feats) / spec.fps:.2f} s: too short to show a "
              "performance (the model plays windows of several seconds)")
@@ -373,13 +415,16 @@ def generate_detailed(audio: str | Path | None = None,
 
             pitch_targets = targets_from_f0(*pitch, source="features f0")
             guide = sampling_guidance(model, pitch_targets, config)
-        vectors = sample_motion_vectors(model, feats, config, stage("sampling"), guide)
+        if vectors is not None and guide is not None:
+            raise ValueError("a sample made elsewhere cannot be guided here")
+        if vectors is None:
+            vectors = sample_motion_vectors(model, feats, config, stage("sampling"), guide)
         motion = from_model_vector(vectors, fps=spec.fps)
     lap("sampling")
     targets = None
     if pitch is not None:
         motion, targets = with_targets(motion, *pitch, targets=pitch_targets)
-    if audio is not None and features is None:
+    if audio is not None and (features is None or isinstance(features, np.ndarray)):
         from elgar_phys.audio.decode import audio_sha256
 
         motion = replace(motion, audio_sha256=audio_sha256(audio))

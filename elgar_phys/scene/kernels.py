@@ -888,6 +888,77 @@ class MeshSDF:
 
         return self._culled_launch(_point_set_clearance_kernel, inputs, bound, threads)
 
+    @property
+    def torch_device(self) -> torch.device:
+        """The torch device that shares this SDF's memory."""
+        return torch.device(wp.device_to_torch(self.device))
+
+    def capsule_clearance_torch(self, a: torch.Tensor, b: torch.Tensor, radius: torch.Tensor,
+                                samples: int = 8, per_frame: int = 1) -> torch.Tensor:
+        """`capsule_clearance` of (N, 3) ends and (N,) radii held by torch: bounds, centres
+        and the float32 inputs are made where the tensors live, so a batch on this SDF's CUDA
+        device never crosses to the host; (N,) float64 on that device."""
+        if samples < 1:
+            raise ValueError("samples must be >= 1")
+        dev = self.torch_device
+        # Ends rounded to float32 first, as the numpy path's: the culling test compares the
+        # centre's distance with the bound, and a bound off by rounding can flip it.
+        a = a.to(dev, torch.float32).double()
+        b = b.to(dev, torch.float32).double()
+        r = torch.as_tensor(radius, dtype=torch.float64, device=dev).expand(len(a)).contiguous()
+        n = len(a)
+        if n == 0:
+            return torch.zeros(0, dtype=torch.float64, device=dev)
+        if samples > _MAX_CLEARANCE_SAMPLES:
+            out = self.capsule_clearance(a.cpu().numpy(), b.cpu().numpy(), r.cpu().numpy(),
+                                         samples)
+            return torch.as_tensor(out, device=dev)
+        bound = (0.5 * (b - a).norm(dim=1) + r).contiguous()
+        reach = max(self.max_dist, float(bound.max()))  # as in capsule_clearance
+        stride = max(1, int(per_frame))
+        # Held here until the results are read: the warp views do not own this memory.
+        a32, b32, r32 = a.float().contiguous(), b.float().contiguous(), r.float().contiguous()
+        c32 = (0.5 * (a + b)).float().contiguous()
+        with _torch_stream(a, self.device):
+            inputs = [wp.from_torch(a32, dtype=wp.vec3), wp.from_torch(b32, dtype=wp.vec3),
+                      wp.from_torch(r32), wp.from_torch(c32, dtype=wp.vec3),
+                      wp.from_torch(bound, dtype=wp.float64), stride, _HINT_RUN, samples,
+                      self.max_dist, reach, self.winding_accuracy]
+            c_wp = wp.empty(n, dtype=float, device=self.device)
+            out_wp = wp.empty(n, dtype=float, device=self.device)
+            wp.launch(_capsule_clearance_kernel,
+                      dim=(-(-n // (stride * _HINT_RUN)), min(stride, n)),
+                      inputs=[*self._mesh_args, *inputs], outputs=[c_wp, out_wp],
+                      device=self.device)
+            c = wp.to_torch(c_wp).double()
+            out = torch.where(c <= bound, wp.to_torch(out_wp).double(), c - bound)
+        return out
+
+    def point_set_clearance_torch(self, points: torch.Tensor) -> np.ndarray:
+        """`point_set_clearance` of (N, P, 3) points held by torch: the centres, bounds and
+        float32 points are made where the tensor lives and reach warp without a host copy
+        when that is this SDF's device (float64 in, as the numpy path takes them)."""
+        if points.dim() != 3 or points.shape[2] != 3 or points.shape[1] < 1:
+            raise ValueError(f"points must have shape (N, P, 3), got {tuple(points.shape)}")
+        pts = points.to(self.torch_device, torch.float64)
+        centre = pts.mean(dim=1)
+        bound = (pts - centre[:, None]).norm(dim=-1).amax(dim=1).contiguous()
+        n = pts.shape[0]
+        # Held here until the results are read: the warp views do not own this memory.
+        p32, c32 = pts.float().contiguous(), centre.float().contiguous()
+        with _torch_stream(pts, self.device):
+            args = [wp.from_torch(p32, dtype=wp.vec3), wp.from_torch(c32, dtype=wp.vec3),
+                    wp.from_torch(bound, dtype=wp.float64), self.max_dist,
+                    self.winding_accuracy]
+            c_wp = wp.empty(n, dtype=float, device=self.device)
+            out_wp = wp.empty(n, dtype=float, device=self.device)
+            wp.launch(_point_set_clearance_kernel, dim=n, inputs=[*self._mesh_args, *args],
+                      outputs=[c_wp, out_wp], device=self.device)
+            c = c_wp.numpy().astype(np.float64)
+            clearance = out_wp.numpy().astype(np.float64)
+        b = bound.cpu().numpy()
+        return np.where(c <= b, clearance, c - b)
+
     def _culled_launch(self, kernel: Any, inputs: Callable[[int, int], list], bound: np.ndarray,
                        threads: int, granule: int = 1,
                        dim: Callable[[int], Any] = lambda m: m) -> np.ndarray:

@@ -44,12 +44,19 @@ SDF_REACH_M = 0.10
 WINDING_ACCURACY = 1.0
 
 
-@lru_cache(maxsize=2)
-def cello_sdfs(geom: CelloGeometry | None = None) -> dict[str, object]:
-    """Warp SDFs of the cello's part groups (built once per geometry)."""
+def cello_sdfs(geom: CelloGeometry | None = None, device: str = "cpu") -> dict[str, object]:
+    """Warp SDFs of the cello's part groups on `device` ("cpu", "cuda", "cuda:N"), built once
+    per geometry and device."""
+    from elgar_phys.scene.warp_runtime import warp_device
+
+    return _cello_sdfs(geom or default_cello(), warp_device(device))
+
+
+@lru_cache(maxsize=4)
+def _cello_sdfs(geom: CelloGeometry, device: str) -> dict[str, object]:
     from elgar_phys.scene.kernels import MeshSDF
 
-    meshes = cello_meshes(geom or default_cello())
+    meshes = cello_meshes(geom)
     # Every interior point of a part lies within half its thickness of the surface (the body:
     # 125 mm ribs + arches → < 90 mm), so this query radius keeps every sign right while the
     # BVH prunes far points early (about 10x faster than an unbounded search on the CPU).
@@ -60,7 +67,7 @@ def cello_sdfs(geom: CelloGeometry | None = None) -> dict[str, object]:
     # ~1.7x faster than at 2.0; Warp's normal-based sign was wrong near thin parts.
     def group(names, reach: float) -> MeshSDF:
         return MeshSDF.from_trimesh(*[meshes[k] for k in names], max_dist=reach,
-                                    winding_accuracy=WINDING_ACCURACY)
+                                    winding_accuracy=WINDING_ACCURACY, device=device)
 
     # Capsule queries reach `max_dist` past each capsule's radius (see kernels), so thick torso
     # capsules far from the cello read as clear rather than as saturated.
@@ -108,7 +115,10 @@ def _split(a: np.ndarray, b: np.ndarray, r: np.ndarray, pieces: np.ndarray
 def capsule_depth(sdf, a: np.ndarray, b: np.ndarray, r: np.ndarray,
                     threads: int = 1) -> np.ndarray:
     """(T, K) penetration depth of K capsules in every frame, one launch per thread; each
-    capsule's search starts from its result in the frame before."""
+    capsule's search starts from its result in the frame before. On a CUDA SDF the pieces
+    are cut and measured on the device (`_capsule_depth_on_device`)."""
+    if not sdf.device.is_cpu:
+        return _capsule_depth_on_device(sdf, a, b, r)
     t, k = a.shape[:2]
     r = np.broadcast_to(np.asarray(r, dtype=np.float64), (k,))
     pieces = capsule_pieces(np.linalg.norm(b - a, axis=-1).max(axis=0, initial=0.0), r)
@@ -119,6 +129,34 @@ def capsule_depth(sdf, a: np.ndarray, b: np.ndarray, r: np.ndarray,
                                       samples=CAPSULE_SAMPLES, threads=threads, per_frame=kk)
     starts = np.cumsum(pieces) - pieces
     return np.maximum.reduceat(-clearance.reshape(t, kk), starts, axis=1)
+
+
+def _capsule_depth_on_device(sdf, a, b, r) -> np.ndarray:
+    """`capsule_depth` with the pieces (frames × pieces, the bulk of its host work) made,
+    queried and reduced to capsules in torch on the SDF's CUDA device."""
+    import torch
+
+    dev = sdf.torch_device
+    a = torch.as_tensor(a, dtype=torch.float64, device=dev)
+    b = torch.as_tensor(b, dtype=torch.float64, device=dev)
+    t, k = a.shape[:2]
+    r = np.broadcast_to(np.asarray(r, dtype=np.float64), (k,))
+    length = (b - a).norm(dim=-1).amax(dim=0).cpu().numpy() if t else np.zeros(k)
+    pieces = capsule_pieces(length, r)
+    owner = np.repeat(np.arange(k), pieces)
+    i = np.arange(len(owner)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    t0 = torch.as_tensor(i / pieces[owner], device=dev)[None, :, None]
+    t1 = torch.as_tensor((i + 1) / pieces[owner], device=dev)[None, :, None]
+    own = torch.as_tensor(owner, device=dev)
+    base, d = a[:, own], b[:, own] - a[:, own]
+    kk = len(owner)
+    radius = torch.as_tensor(r[owner], device=dev).expand(t, kk).reshape(-1)
+    clear = sdf.capsule_clearance_torch((base + t0 * d).reshape(-1, 3),
+                                        (base + t1 * d).reshape(-1, 3), radius,
+                                        samples=CAPSULE_SAMPLES, per_frame=kk)
+    depth = torch.full((t, k), -torch.inf, dtype=torch.float64, device=dev)
+    depth.scatter_reduce_(1, own.expand(t, kk), -clear.reshape(t, kk), reduce="amax")
+    return depth.cpu().numpy()
 
 
 def box_face_weights(local: np.ndarray, spacing: float = BOX_SPACING_M) -> np.ndarray:
@@ -151,10 +189,25 @@ def _boxes_vs_sdf(sdf, p: np.ndarray, weights: list[np.ndarray], threads: int = 
     pressing into a face between the given points is seen).
 
     A box whose bounding sphere holds no surface (by one query at its centre) is skipped.
+    On a CUDA SDF the face points are made and measured on the device (`_boxes_on_device`).
     """
+    if not sdf.device.is_cpu:
+        return _boxes_on_device(sdf, p, weights)
     return np.stack([-sdf.point_set_clearance(np.einsum("qp,tpk->tqk", w, p[:, i]),
                                               threads=threads)
                      for i, w in enumerate(weights)], axis=1)
+
+
+def _boxes_on_device(sdf, p: np.ndarray, weights: list[np.ndarray]) -> np.ndarray:
+    """`_boxes_vs_sdf` on the SDF's CUDA device: the dense face points (frames × points) are
+    the bulk of the check's host work and its largest upload, so torch makes them there."""
+    import torch
+
+    dev = sdf.torch_device
+    pt = torch.as_tensor(p, dtype=torch.float64, device=dev)
+    return np.stack([-sdf.point_set_clearance_torch(
+        torch.einsum("qp,tpk->tqk", torch.as_tensor(w, dtype=torch.float64, device=dev),
+                     pt[:, i])) for i, w in enumerate(weights)], axis=1)
 
 
 def _deepest(depths: list[np.ndarray], names: list[tuple[str, ...]]) -> ClassDepth:
@@ -163,7 +216,7 @@ def _deepest(depths: list[np.ndarray], names: list[tuple[str, ...]]) -> ClassDep
     return ClassDepth(d.max(axis=1), d.argmax(axis=1), parts)
 
 
-def _segment_pairs_depth(a0, a1, ra, b0, b1, rb) -> np.ndarray:
+def _segment_pairs_depth(a0, a1, ra, b0, b1, rb, device: str = "cpu") -> np.ndarray:
     """(T, N, M) capsule–capsule penetration depth, all pairs per frame, one launch."""
     from elgar_phys.scene.kernels import segment_distance
 
@@ -171,19 +224,23 @@ def _segment_pairs_depth(a0, a1, ra, b0, b1, rb) -> np.ndarray:
     m = b0.shape[1]
     rep = lambda x: np.repeat(x[:, :, None], m, 2).reshape(-1, 3)  # noqa: E731
     til = lambda x: np.repeat(x[:, None], n, 1).reshape(-1, 3)  # noqa: E731
-    res = segment_distance(rep(a0), rep(a1), til(b0), til(b1))
+    res = segment_distance(rep(a0), rep(a1), til(b0), til(b1), device=device)
     dist = np.asarray(res.distance, dtype=np.float64).reshape(t, n, m)
     return ra[None, :, None] + rb[None, None, :] - dist
 
 
 def penetration_by_class(posed: PosedPrimitives, layout: PrimitiveLayout,
                          played_string: np.ndarray, geom: CelloGeometry | None = None,
-                         threads: int = 1) -> dict[str, ClassDepth]:
+                         threads: int = 1, device: str = "cpu") -> dict[str, ClassDepth]:
     """Deepest penetration per frame of every pair class but the chair (see `replay`).
 
-    ``threads``: CPU threads that share each mesh query's frames (1: one launch each)."""
+    ``threads``: CPU threads that share each mesh query's frames (1: one launch each);
+    ``device``: where the warp queries run ("cpu", "cuda", "cuda:N")."""
+    from elgar_phys.scene.warp_runtime import warp_device
+
     geom = geom or default_cello()
-    sdfs = cello_sdfs(geom)
+    device = warp_device(device)
+    sdfs = cello_sdfs(geom, device)
     a = posed.capsule_a.detach().cpu().numpy()
     b = posed.capsule_b.detach().cpu().numpy()
     r = layout.capsule_radius
@@ -213,7 +270,8 @@ def penetration_by_class(posed: PosedPrimitives, layout: PrimitiveLayout,
                                     [layout.bow_names])
         holder = layout.capsules(exclude=("right_index", "right_middle", "right_ring",
                                           "right_pinky", "right_thumb"))
-        pair = _segment_pairs_depth(ba, bb, br, a[:, holder], b[:, holder], r[holder])
+        pair = _segment_pairs_depth(ba, bb, br, a[:, holder], b[:, holder], r[holder],
+                                    device)
         flat = pair.reshape(t, -1)
         combo = tuple(f"{bn}/{names[i]}" for bn in layout.bow_names for i in holder)
         out["bow-body"] = ClassDepth(flat.max(1), flat.argmax(1), combo)
@@ -222,7 +280,7 @@ def penetration_by_class(posed: PosedPrimitives, layout: PrimitiveLayout,
     s0 = np.broadcast_to(geom.nut, (t, 4, 3))
     s1 = np.broadcast_to(geom.bridge, (t, 4, 3))
     pair = _segment_pairs_depth(a[:, fingers], b[:, fingers], r[fingers], s0, s1,
-                                np.asarray(geom.string_radius))
+                                np.asarray(geom.string_radius), device)
     played = np.asarray(played_string)
     other = np.ones((t, 4), dtype=bool)
     has = played >= 0
@@ -238,7 +296,7 @@ def penetration_by_class(posed: PosedPrimitives, layout: PrimitiveLayout,
     torso = np.asarray([i for i, n in enumerate(names) if n in ("spine1", "spine2", "spine3",
                                                                   "chest", "pelvis")])
     pair = _segment_pairs_depth(a[:, arms], b[:, arms], r[arms], a[:, torso], b[:, torso],
-                                r[torso])
+                                r[torso], device)
     flat = pair.reshape(t, -1)
     out["self"] = ClassDepth(flat.max(1), flat.argmax(1),
                              tuple(f"{names[i]}/{names[j]}" for i in arms for j in torso))
@@ -251,7 +309,8 @@ def penetration_by_class(posed: PosedPrimitives, layout: PrimitiveLayout,
 
 
 def string_clearance(posed: PosedPrimitives, layout: PrimitiveLayout,
-                     geom: CelloGeometry | None = None) -> np.ndarray | None:
+                     geom: CelloGeometry | None = None, device: str = "cpu"
+                     ) -> np.ndarray | None:
     """(T, 4) distance from the bow hair line to each string's axis, m (None without a bow)."""
     from elgar_phys.scene.kernels import segment_distance
 
@@ -263,5 +322,6 @@ def string_clearance(posed: PosedPrimitives, layout: PrimitiveLayout,
     b = posed.bow_b[:, hair].detach().cpu().numpy()
     t = a.shape[0]
     res = segment_distance(np.repeat(a, 4, 0), np.repeat(b, 4, 0),
-                           np.tile(geom.nut, (t, 1)), np.tile(geom.bridge, (t, 1)))
+                           np.tile(geom.nut, (t, 1)), np.tile(geom.bridge, (t, 1)),
+                           device=device)
     return np.asarray(res.distance, dtype=np.float64).reshape(t, 4)

@@ -8,6 +8,7 @@ from pathlib import Path
 import warp as wp
 
 from elgar_phys.core.native_stderr import native_stderr_muted
+from elgar_phys.errors import UsageError
 
 _initialized = False
 
@@ -49,3 +50,27 @@ def default_device() -> str:
     """Return ``"cuda"`` when a CUDA device is usable, else ``"cpu"``."""
     init_warp()
     return "cuda" if wp.is_cuda_available() else "cpu"
+
+
+def warp_device(device: object = None) -> str:
+    """Warp's name for a torch-style device ("cpu", "cuda", "cuda:N", or a ``torch.device``);
+    None: `default_device()`.
+
+    A CUDA device warp cannot reach (no driver, too few devices) is a UsageError: the same
+    name torch accepts must not fall back to the CPU unannounced.
+    """
+    init_warp()
+    if device is None:
+        return default_device()
+    name = str(device)
+    if name == "cpu":
+        return "cpu"
+    kind, _, index = name.partition(":")
+    if kind != "cuda" or (index and not index.isdigit()):
+        raise UsageError(f"device {name}: not a device name (cpu, cuda, cuda:N)")
+    if not wp.is_cuda_available():
+        raise UsageError(f"device {name}: warp finds no CUDA device on this machine")
+    count = wp.get_cuda_device_count()
+    if index and int(index) >= count:
+        raise UsageError(f"device {name}: warp sees {count} CUDA device(s)")
+    return name

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from elgar_phys.physics.objective import NearPairs, hinge_sq_mm, segment_distance
+from elgar_phys.physics.ik import hinge_mm
+from elgar_phys.physics.objective import NearPairs, segment_distance
 
 
 def _capsules(n: int, p: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -17,7 +18,7 @@ def _capsules(n: int, p: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
 def _dense(a0, a1, ra, b0, b1, rb) -> torch.Tensor:
     lead = (None,) if b0.dim() == 2 else (slice(None), None)
     d = segment_distance(a0[:, :, None], a1[:, :, None], b0[lead], b1[lead])
-    return hinge_sq_mm(d - ra[:, None] - rb).sum()
+    return hinge_mm(d - ra[:, None] - rb).sum()
 
 
 def test_near_pairs_match_every_pair_when_refreshed():
@@ -30,10 +31,10 @@ def test_near_pairs_match_every_pair_when_refreshed():
     clear, frame, which = near(a0, a1, ra, b0, b1, rb, refresh=True)
     assert 0 < len(clear) < 40 * 6 * 5  # some pairs touch, most do not
     assert frame.max() < 40 and which.max() < 5
-    (g_near,) = torch.autograd.grad(hinge_sq_mm(clear).sum(), a0)
+    (g_near,) = torch.autograd.grad(hinge_mm(clear).sum(), a0)
     dense = _dense(a0, a1, ra, b0, b1, rb)
     (g_dense,) = torch.autograd.grad(dense, a0)
-    torch.testing.assert_close(hinge_sq_mm(clear).sum(), dense.detach())
+    torch.testing.assert_close(hinge_mm(clear).sum(), dense.detach())
     torch.testing.assert_close(g_near, g_dense)
 
 
@@ -45,11 +46,11 @@ def test_segments_shared_by_every_frame_and_a_new_shape_refreshes():
     rs = torch.full((2,), 0.001, dtype=torch.float64)
     near = NearPairs(band=0.012)
     clear, _, _ = near(a0, a1, ra, nut, bridge, rs, refresh=True)
-    torch.testing.assert_close(hinge_sq_mm(clear).sum(), _dense(a0, a1, ra, nut, bridge, rs))
+    torch.testing.assert_close(hinge_mm(clear).sum(), _dense(a0, a1, ra, nut, bridge, rs))
     # Fewer frames without asking for a refresh: the stale pairs are not reused.
     clear, frame, _ = near(a0[:10], a1[:10], ra, nut, bridge, rs, refresh=False)
     assert frame.max() < 10
-    torch.testing.assert_close(hinge_sq_mm(clear).sum(),
+    torch.testing.assert_close(hinge_mm(clear).sum(),
                                _dense(a0[:10], a1[:10], ra, nut, bridge, rs))
 
 

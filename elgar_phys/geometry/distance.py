@@ -95,3 +95,30 @@ def point_segment_distance_torch(p: torch.Tensor, a: torch.Tensor, b: torch.Tens
     """(...,) `point_segment_distance` in torch: distance of points p to segments a→b, inputs
     (..., 3) broadcast; differentiable (torch's norm has a zero gradient at zero distance)."""
     return point_segment_offset_torch(p, a, b).norm(dim=-1)
+
+
+def segment_segment_params_torch(p0: torch.Tensor, p1: torch.Tensor, q0: torch.Tensor,
+                                 q1: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(s, t) in [0, 1] of the closest points p0 + s (p1 − p0) and q0 + t (q1 − q0): the closed
+    form of `segment_segment_params` (Ericson, Real-Time Collision Detection, 5.1.9) in torch,
+    inputs (..., 3) broadcast. Callers choose whether gradients flow through (s, t)."""
+    p0, p1, q0, q1 = torch.broadcast_tensors(p0, p1, q0, q1)
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a, e = (d1 * d1).sum(-1).clamp_min(_EPS), (d2 * d2).sum(-1).clamp_min(_EPS)
+    b, c, f = (d1 * d2).sum(-1), (d1 * r).sum(-1), (d2 * r).sum(-1)
+    denom = a * e - b * b
+    s = torch.where(denom > 1e-12 * a * e, (b * f - c * e) / denom.clamp_min(_EPS),
+                    torch.zeros_like(a)).clamp(0.0, 1.0)
+    t = (b * s + f) / e
+    s = torch.where(t < 0.0, (-c / a).clamp(0.0, 1.0),
+                    torch.where(t > 1.0, ((b - c) / a).clamp(0.0, 1.0), s))
+    return s, t.clamp(0.0, 1.0)
+
+
+def segment_segment_offset_torch(p0: torch.Tensor, p1: torch.Tensor, q0: torch.Tensor,
+                                 q1: torch.Tensor, params: tuple[torch.Tensor, torch.Tensor]
+                                 ) -> torch.Tensor:
+    """(..., 3) from the closest point on q0→q1 to that on p0→p1, at `params` (s, t) from
+    `segment_segment_params_torch`."""
+    s, t = params
+    return p0 + s[..., None] * (p1 - p0) - q0 - t[..., None] * (q1 - q0)

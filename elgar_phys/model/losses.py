@@ -32,7 +32,11 @@ import torch
 
 from elgar_phys.core.config import ConfigDict
 from elgar_phys.geometry import skeleton
-from elgar_phys.geometry.distance import point_segment_offset_torch
+from elgar_phys.geometry.distance import (
+    point_segment_offset_torch,
+    segment_segment_offset_torch,
+    segment_segment_params_torch,
+)
 from elgar_phys.geometry.kinematics import BodyModel, FKResult
 from elgar_phys.geometry.rotations import axis_angle_to_matrix, rot6d_to_matrix
 from elgar_phys.model.normalizer import Normalizer
@@ -89,20 +93,10 @@ def point_segment_sq_distance(p: torch.Tensor, a: torch.Tensor, b: torch.Tensor)
 
 def segment_segment_sq_distance(p0: torch.Tensor, p1: torch.Tensor, q0: torch.Tensor,
                                 q1: torch.Tensor) -> torch.Tensor:
-    """(...,) squared distance between segments p0->p1 and q0->q1 (Ericson, Real-Time Collision
-    Detection 5.1.9; the same closest-point rule as metrics.segment_segment_params), torch and
-    differentiable; segments of non-zero length."""
-    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
-    a, e, f = _dot(d1, d1).clamp_min(1e-12), _dot(d2, d2).clamp_min(1e-12), _dot(d2, r)
-    c, b = _dot(d1, r), _dot(d1, d2)
-    denom = a * e - b * b
-    s = torch.where(denom > 1e-12 * a * e, ((b * f - c * e) / denom.clamp_min(1e-30)),
-                    torch.zeros_like(a)).clamp(0.0, 1.0)
-    t = (b * s + f) / e
-    s = torch.where(t < 0, (-c / a).clamp(0.0, 1.0), torch.where(t > 1, ((b - c) / a).clamp(
-        0.0, 1.0), s))
-    t = t.clamp(0.0, 1.0)
-    gap = p0 + s[..., None] * d1 - (q0 + t[..., None] * d2)
+    """(...,) squared distance between segments p0->p1 and q0->q1 (the geometry's closed form),
+    differentiable through the closest points' parameters too."""
+    gap = segment_segment_offset_torch(p0, p1, q0, q1,
+                                       segment_segment_params_torch(p0, p1, q0, q1))
     return _dot(gap, gap)
 
 

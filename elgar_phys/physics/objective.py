@@ -31,11 +31,16 @@ from elgar_phys.audio.targets import PlayingTargets
 from elgar_phys.geometry import skeleton
 from elgar_phys.geometry.bow import BowGeometry
 from elgar_phys.geometry.cello import CelloGeometry, default_cello
-from elgar_phys.geometry.distance import point_segment_offset_torch, point_segment_param_torch
+from elgar_phys.geometry.distance import (
+    point_segment_offset_torch,
+    point_segment_param_torch,
+    segment_segment_offset_torch,
+    segment_segment_params_torch,
+)
 from elgar_phys.geometry.kinematics import BodyModel, FKResult
 from elgar_phys.geometry.rotations import axis_angle_to_matrix, rot6d_to_matrix
 from elgar_phys.motion.file import MODEL_DIM, Motion
-from elgar_phys.physics.ik import LinearizedSDF
+from elgar_phys.physics.ik import LinearizedSDF, hinge_mm
 
 MM = 1000.0
 NUM_MODEL_JOINTS = len(skeleton.MODEL_JOINTS)
@@ -74,24 +79,10 @@ def segment_distance(p0: torch.Tensor, p1: torch.Tensor, q0: torch.Tensor,
     the closest pair is unique.
     """
     p0, p1, q0, q1 = torch.broadcast_tensors(p0, p1, q0, q1)
-    d1, d2 = p1 - p0, q1 - q0
     with torch.no_grad():
-        r = p0 - q0
-        a, e = (d1 * d1).sum(-1).clamp_min(_EPS), (d2 * d2).sum(-1).clamp_min(_EPS)
-        b, c, f = (d1 * d2).sum(-1), (d1 * r).sum(-1), (d2 * r).sum(-1)
-        denom = a * e - b * b
-        s = torch.where(denom > 1e-12 * a * e, ((b * f - c * e) / denom.clamp_min(_EPS)),
-                        torch.zeros_like(a)).clamp(0.0, 1.0)
-        t = (b * s + f) / e
-        s = torch.where(t < 0.0, (-c / a).clamp(0.0, 1.0),
-                        torch.where(t > 1.0, ((b - c) / a).clamp(0.0, 1.0), s))
-        t = t.clamp(0.0, 1.0)
-    return _norm(p0 + s[..., None] * d1 - q0 - t[..., None] * d2)
+        params = segment_segment_params_torch(p0, p1, q0, q1)
+    return _norm(segment_segment_offset_torch(p0, p1, q0, q1, params))
 
-
-def hinge_sq_mm(x_m: torch.Tensor) -> torch.Tensor:
-    """Squared violation (mm²) of the constraint ``x_m >= 0`` given in metres."""
-    return torch.relu(-x_m * MM) ** 2
 
 
 # ---- configuration ---------------------------------------------------------------------------
@@ -613,10 +604,10 @@ class PhysicsObjective:
         if tg.ref_tip_distance is not None:
             err = ((d - tg.ref_tip_distance) * MM) ** 2
         else:
-            err = hinge_sq_mm(d - cfg.other_finger_min_m)
+            err = hinge_mm(d - cfg.other_finger_min_m)
         terms["other_fingers"] = (err * others).sum() / n
         dist, need, guard = self.finger_guard(tips, tg, others)
-        terms["finger_clearance"] = (hinge_sq_mm(dist - need) * guard).sum() / n
+        terms["finger_clearance"] = (hinge_mm(dist - need) * guard).sum() / n
         return terms
 
     @staticmethod
@@ -665,10 +656,10 @@ class PhysicsObjective:
         target = self.string_r[s] + hair_half + cfg.bow_gap_m
         # Touching the played string from the bow's side (BSD is measured to the axis: the hair
         # line may reach it), where the hair segment crosses it.
-        on = (hinge_sq_mm(target - sd[:, rows, s]) + hinge_sq_mm(sd[:, rows, s] + self.string_r[s])
-              + hinge_sq_mm(target - d[:, rows, s]))
+        on = (hinge_mm(target - sd[:, rows, s]) + hinge_mm(sd[:, rows, s] + self.string_r[s])
+              + hinge_mm(target - d[:, rows, s]))
         other = ~torch.nn.functional.one_hot(s, 4).bool()
-        clear = hinge_sq_mm(sd - self.string_r - hair_half - cfg.bow_clearance_m)
+        clear = hinge_mm(sd - self.string_r - hair_half - cfg.bow_clearance_m)
         terms = {"bow_string": (on * bowed).sum() / n,
                  "bow_neighbours": (clear * other * bowed[..., None]).sum() / n}
         if tg.ref_bow_ends is not None:
@@ -745,7 +736,7 @@ class PhysicsObjective:
         def sdf_cost(key, sel, radius, sdf_key, samples, pa, pb) -> torch.Tensor:
             pairs = self._pairs(key, radius, m, sdf_key, samples)
             clear, _ = pairs(pa[:, sel], pb[:, sel], refresh)
-            return hinge_sq_mm(clear).sum() / n
+            return hinge_mm(clear).sum() / n
 
         hand = lay.capsules(groups=("hand",))
         # The palm boxes on the check's grid of their faces (queries.box_face_weights).
@@ -767,7 +758,7 @@ class PhysicsObjective:
             br = torch.as_tensor(lay.bow_radius, dtype=a.dtype, device=a.device)
             clear, _, _ = self._near("bow-body")(posed.bow_a, posed.bow_b, br, a[:, holder],
                                                  b[:, holder], r[holder], refresh)
-            terms["penetration/bow-body"] = hinge_sq_mm(clear - m).sum() / n
+            terms["penetration/bow-body"] = hinge_mm(clear - m).sum() / n
         fingers = lay.capsules(groups=("hand",), side="left")
         clear, f, j = self._near("fingers-other_strings")(
             a[:, fingers], b[:, fingers], r[fingers], self.nut, self.bridge, self.string_r,
@@ -775,18 +766,18 @@ class PhysicsObjective:
         played = torch.nn.functional.one_hot(tg.string.clamp_min(0), 4).bool()
         played &= (tg.string >= 0)[:, None]
         other = ~played.repeat(B, 1)[f, j]
-        terms["penetration/fingers-other_strings"] = (hinge_sq_mm(clear - m) * other).sum() / n
+        terms["penetration/fingers-other_strings"] = (hinge_mm(clear - m) * other).sum() / n
         names = lay.capsule_names
         arms = np.concatenate([hand, [i for i, nm in enumerate(names) if nm.endswith("_elbow")]])
         torso = np.asarray([i for i, nm in enumerate(names)
                             if nm in ("spine1", "spine2", "spine3", "chest", "pelvis")])
         clear, _, _ = self._near("self")(a[:, arms], b[:, arms], r[arms], a[:, torso],
                                          b[:, torso], r[torso], refresh)
-        terms["penetration/self"] = hinge_sq_mm(clear - m).sum() / n
+        terms["penetration/self"] = hinge_mm(clear - m).sum() / n
         feet = lay.capsules(groups=("foot",))
         low = (torch.minimum(a[:, feet, 2], b[:, feet, 2]) - r[feet] - cfg.floor_z_m
                - cfg.floor_margin_m)
-        terms["floor"] = hinge_sq_mm(low).sum() / n
+        terms["floor"] = hinge_mm(low).sum() / n
         return terms
 
     def smoothness_terms(self, fk: FKResult, x: torch.Tensor, tg: FrameTargets

@@ -20,8 +20,8 @@ from pathlib import Path
 
 from bench_generate import synthetic_recording
 
-# Each setting is the environment of a fresh `elgar-phys` process; "cli default" leaves the
-# OpenMP variables to the command line's own choice.
+# Each setting is the environment of a fresh process; "cli default" leaves the OpenMP
+# variables as the command line leaves them (unset).
 SETTINGS = {
     "cli default": {},
     "OMP_WAIT_POLICY=ACTIVE": {"OMP_WAIT_POLICY": "ACTIVE"},
@@ -31,8 +31,8 @@ SETTINGS = {
     "1 thread": {"OMP_NUM_THREADS": "1"},
 }
 
-# Run in the timed process: the CLI package is imported first, as the `elgar-phys` command does,
-# so its process settings apply before torch starts its thread pool.
+# Run in the timed process: the CLI package is imported first, as the `elgar-phys` command
+# does, so any process setting it makes applies before torch starts its thread pool.
 _TIMED = """
 import sys, time
 import elgar_phys.cli

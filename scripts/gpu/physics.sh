@@ -26,7 +26,10 @@ step() {  # name limit command...: run with the time that is left, its output ke
   timeout -k 10 $limit "$@" > $OUT/$name.log 2>&1; echo "== $name rc=$? at $(elapsed) s"
   tail -${TAIL:-14} $OUT/$name.log
 }
-SPD="--motion $W/spd/cello01_smplx.npz --bow $W/spd/cello01_bow_contact_instrument_frame.npz"
+# The shared real sample where it was brought along (it stays outside the checkout), else the
+# benchmark's own default motion.
+SPD=""; [ -f $W/spd/cello01_smplx.npz ] && \
+  SPD="--motion $W/spd/cello01_smplx.npz --bow $W/spd/cello01_bow_contact_instrument_frame.npz"
 for s in ${STEPS:-tests check refine kernels}; do
   case $s in
     tests) TAIL=8 step test_gpu 300 python3 -m pytest -q -p no:cacheprovider -rs \

@@ -86,6 +86,13 @@ class _Timeline:
         return (out / self.norm[:, None])[None]
 
 
+def _padded(features: torch.Tensor, length: int) -> torch.Tensor:
+    """(length, A): past the end the audio repeats its last frame, as training windows were
+    padded."""
+    extra = length - features.shape[0]
+    return torch.cat([features, features[-1:].expand(extra, -1)]) if extra > 0 else features
+
+
 def sample_long(model: Denoiser, diffusion: Diffusion, features: torch.Tensor,
                 window: int = 150, overlap: int = 120, steps: int = 50, guidance: float = GUIDANCE,
                 eta: float = 0.0, generator: torch.Generator | None = None,
@@ -114,9 +121,7 @@ def sample_long(model: Denoiser, diffusion: Diffusion, features: torch.Tensor,
     if chunk_windows <= reach:
         raise ValueError(f"chunk_windows must exceed window / hop = {reach}")
     padded_len = starts[-1] + window
-    # Past the end the audio repeats its last frame, as training windows were padded.
-    feats = torch.cat([features, features[-1:].expand(padded_len - T, -1)]) if padded_len > T \
-        else features
+    feats = _padded(features, padded_len)
     dev, dtype = features.device, features.dtype
     out = torch.zeros(padded_len, model.config.motion_dim, device=dev, dtype=dtype)
     was_training = model.training
@@ -229,8 +234,7 @@ def sample_many(model: Denoiser, diffusion: Diffusion, features: list[torch.Tens
             raise ValueError(f"features must be (T, A), got {tuple(f.shape)}")
         starts = window_starts(f.shape[0], window, hop)
         length = starts[-1] + window
-        # Past the end the audio repeats its last frame, as in `sample_long`.
-        padded.append(torch.cat([f, f[-1:].expand(length - f.shape[0], -1)]))
+        padded.append(_padded(f, length))
         noise.append(torch.randn((1, length, dim), generator=g, device=dev, dtype=dtype))
         offsets += [base + s for s in starts]
         spans.append((base, f.shape[0]))

@@ -216,6 +216,18 @@ def input_features(spec, audio: str | Path | None = None, features: str | Path |
 
 # --- sampling -------------------------------------------------------------------------------
 
+def _model_input(model: LoadedModel, features: np.ndarray, config: GenerateConfig
+                 ) -> tuple[torch.Tensor, torch.Generator]:
+    """Raw (T, F) features normalised on the config's device, and the generator its seed
+    starts there: what a recording's sample is drawn from, alone or with others."""
+    device = torch.device(config.device)
+    g = torch.Generator(device=device)
+    g.manual_seed(config.seed)
+    audio = model.feature_normalizer.normalize(
+        torch.as_tensor(features, dtype=torch.float32).to(device))
+    return audio, g
+
+
 def sample_motion_vectors(model: LoadedModel, features: np.ndarray, config: GenerateConfig,
                           progress: Callable[[int, int], None] | None = None,
                           chunk_guidance=None) -> torch.Tensor:
@@ -225,12 +237,8 @@ def sample_motion_vectors(model: LoadedModel, features: np.ndarray, config: Gene
     from elgar_phys.model.longform import sample_long
 
     config = config.for_model(model)
-    device = torch.device(config.device)
     window = int(model.denoiser.config.window)
-    audio = model.feature_normalizer.normalize(
-        torch.as_tensor(features, dtype=torch.float32).to(device))
-    g = torch.Generator(device=device)
-    g.manual_seed(config.seed)
+    audio, g = _model_input(model, features, config)
     chunk_windows, batch_windows = config.windows_at_once()
     with torch.no_grad(), model.denoiser.computing_in(config.compute_dtype()) as denoiser:
         x = sample_long(denoiser, model.diffusion, audio, window=window,
@@ -250,7 +258,6 @@ def sample_many_vectors(model: LoadedModel, features: list[np.ndarray], config: 
     from elgar_phys.model.longform import sample_many, windows_needed
 
     config = config.for_model(model)
-    device = torch.device(config.device)
     window = int(model.denoiser.config.window)
     overlap = min(config.overlap, window - 1)
     chunk_windows, batch_windows = config.windows_at_once()
@@ -260,15 +267,11 @@ def sample_many_vectors(model: LoadedModel, features: list[np.ndarray], config: 
     for i in sorted(set(range(len(features))) - set(together)):
         out[i] = sample_motion_vectors(model, features[i], config)
     if together:
-        audio, generators = [], []
-        for i in together:
-            audio.append(model.feature_normalizer.normalize(
-                torch.as_tensor(features[i], dtype=torch.float32).to(device)))
-            g = torch.Generator(device=device)
-            g.manual_seed(config.seed)
-            generators.append(g)
+        audio, generators = zip(*(_model_input(model, features[i], config) for i in together),
+                                strict=True)
         with torch.no_grad(), model.denoiser.computing_in(config.compute_dtype()) as denoiser:
-            xs = sample_many(denoiser, model.diffusion, audio, generators, window=window,
+            xs = sample_many(denoiser, model.diffusion, list(audio), list(generators),
+                             window=window,
                              overlap=overlap, steps=config.steps, guidance=config.guidance,
                              batch_windows=batch_windows, cuda_graphs=config.cuda_graphs)
         for i, x in zip(together, xs, strict=True):

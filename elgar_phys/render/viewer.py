@@ -30,6 +30,16 @@ class RenderConfig:
     width: int = 1280
     height: int = 720
     crf: int = 20
+    # x264's speed preset: on a CPU the encoder shares the cores with the software rasteriser,
+    # and "veryfast" leaves it most of them at this quality factor.
+    preset: str = "veryfast"
+    # Offscreen frames are rasterised in software where there is no GPU. The floor's faint
+    # mirror image draws the scene a second time, and capsules tessellated finer than this
+    # look the same at video sizes; the anti-aliasing stays (without it the strings and the
+    # bow stick break into dashes).
+    reflection: bool = False
+    capsule_slices: int = 16
+    capsule_stacks: int = 8
     framing: FramingConfig = field(default_factory=FramingConfig)
 
 
@@ -49,8 +59,11 @@ def render_frames(motion: Motion, config: RenderConfig, frames: list[int] | None
     model, qpos = _posed_frames(motion, config.smplx_model_dir)
     camera = camera_for(motion, model, config)
     data = mujoco.MjData(model)
+    model.vis.quality.numslices = config.capsule_slices
+    model.vis.quality.numstacks = config.capsule_stacks
     renderer = mujoco.Renderer(model, config.height, config.width)
     renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+    renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = int(config.reflection)
     indices = list(range(motion.num_frames)) if frames is None else frames
     try:
         for i in bar(indices, desc="render", unit="frame") if progress else indices:
@@ -105,7 +118,8 @@ def render_video(motion: Motion, out: Path, config: RenderConfig, audio: Path | 
     with tempfile.TemporaryDirectory(dir=out.parent) as tmp, atomic.atomic_path(out) as final:
         silent = Path(tmp) / "video.mp4"
         writer = imageio.get_writer(silent, fps=motion.fps, codec="libx264", quality=None,
-                                    ffmpeg_params=["-crf", str(config.crf)],
+                                    ffmpeg_params=["-crf", str(config.crf),
+                                                   "-preset", config.preset],
                                     macro_block_size=8, ffmpeg_log_level="error")
         try:
             for image in render_frames(motion, config):

@@ -485,3 +485,23 @@ def test_point_set_clearance_is_the_lowest_point(mesh: trimesh.Trimesh) -> None:
     np.testing.assert_allclose(got[near], lowest[near], atol=1e-6, rtol=0)
     np.testing.assert_allclose(got[~near], (c - bound)[~near], atol=1e-6, rtol=0)
     np.testing.assert_array_equal(sdf.point_set_clearance(pts), got)
+
+
+def test_point_clearance_is_exact_below_the_band(mesh: trimesh.Trimesh) -> None:
+    """The refinement's dense palm points: exact wherever they are near the surface, a lower
+    bound above the band elsewhere, with far tiles never measured point by point."""
+    from elgar_phys.scene.queries import point_clearance
+
+    sdf = _check_sdf(mesh)
+    rng = np.random.default_rng(12)
+    t, q, band = 30, 70, 0.01
+    centres = _box(rng, t, [-0.35, -0.5, -0.15], [0.35, 0.5, 0.3])
+    pts = centres[:, None] + rng.normal(size=(t, q, 3)) * 0.02
+    got = point_clearance(sdf, pts, band, tile=16)
+    exact = np.asarray(sdf.signed_distance(pts.reshape(-1, 3)).sdf, np.float64).reshape(t, q)
+    near = exact < band
+    assert got.shape == (t, q) and near.sum() > 100 and (~near).sum() > 100
+    np.testing.assert_allclose(got[near], exact[near], atol=1e-6, rtol=0)
+    assert np.all(got <= exact + 1e-6) and np.all(got[~near] >= band - 1e-6)
+    np.testing.assert_array_equal(got < band, near)
+    assert np.sum(np.abs(got - exact) > 1e-6) > 100  # far tiles kept their lower bound

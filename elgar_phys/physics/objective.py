@@ -308,14 +308,18 @@ class SDFPairs:
         self.planes = LinearizedSDF(sdf)  # the tangent planes of mode "linear"
 
     def refresh(self, a: torch.Tensor, b: torch.Tensor) -> None:
-        from elgar_phys.scene.queries import capsule_depth, capsule_pieces
+        from elgar_phys.scene.queries import capsule_depth, capsule_pieces, point_clearance
 
         m, c = a.shape[:2]
         A3 = a.detach().cpu().double().numpy()
         B3 = b.detach().cpu().double().numpy()
-        # The check's depth and sampling density: a capsule crossing an edge between two of a
-        # sparse set of samples would be clear here and deep in the check.
-        clear = -capsule_depth(self.sdf, A3, B3, self.radius).reshape(-1)
+        if self.samples == 1 and not self.radius.any() and np.array_equal(A3, B3):
+            # Points (a palm box's dense face grid): only those near the surface matter here.
+            clear = point_clearance(self.sdf, A3, self.band).reshape(-1)
+        else:
+            # The check's depth and sampling density: a capsule crossing an edge between two
+            # of a sparse set of samples would be clear here and deep in the check.
+            clear = -capsule_depth(self.sdf, A3, B3, self.radius).reshape(-1)
         near = np.flatnonzero(clear < self.band)
         like = dict(dtype=a.dtype, device=a.device)
         if not near.size:

@@ -131,6 +131,31 @@ def capsule_depth(sdf, a: np.ndarray, b: np.ndarray, r: np.ndarray,
     return np.maximum.reduceat(-clearance.reshape(t, kk), starts, axis=1)
 
 
+def point_clearance(sdf, points: np.ndarray, band: float, tile: int = 32) -> np.ndarray:
+    """(T, Q) signed distance of points (T, Q, 3): exact wherever it is below `band`, elsewhere
+    a lower bound that is not.
+
+    The points go in tiles of `tile` neighbours (a palm box's face grid is laid out row by
+    row): a tile whose bounding sphere lies farther than `band` from the surface, by one
+    query at its centre (`point_set_clearance`), is not measured point by point. On a CUDA SDF
+    every point is measured (`capsule_depth`).
+    """
+    t, q = points.shape[:2]
+    if not sdf.device.is_cpu or t * q == 0:
+        return -capsule_depth(sdf, points, points, np.zeros(q))
+    pad = (-q) % tile
+    if pad:
+        points = np.concatenate([points, np.repeat(points[:, -1:], pad, axis=1)], axis=1)
+    sets = np.ascontiguousarray(points.reshape(-1, tile, 3))
+    low = sdf.point_set_clearance(sets)
+    out = np.repeat(low, tile).reshape(len(sets), tile)
+    near = np.flatnonzero(low < band)
+    if near.size:
+        exact = sdf.signed_distance(sets[near].reshape(-1, 3)).sdf
+        out[near] = np.asarray(exact, dtype=np.float64).reshape(-1, tile)
+    return out.reshape(t, q + pad)[:, :q]
+
+
 def _capsule_depth_on_device(sdf, a, b, r) -> np.ndarray:
     """`capsule_depth` with the pieces (frames × pieces, the bulk of its host work) made,
     queried and reduced to capsules in torch on the SDF's CUDA device."""

@@ -40,6 +40,7 @@ SAMPLE_ERROR_M = 2.5e-4
 MIN_RADIUS_M = 5e-4  # the radius that sets the sample spacing of zero-radius segments
 # Points on a palm box's faces are queried at most this far apart, for the same reason.
 BOX_SPACING_M = 0.003
+POINT_TILE = 32  # ... and culled in runs of this many neighbours
 SDF_REACH_M = 0.10
 WINDING_ACCURACY = 1.0
 
@@ -131,29 +132,35 @@ def capsule_depth(sdf, a: np.ndarray, b: np.ndarray, r: np.ndarray,
     return np.maximum.reduceat(-clearance.reshape(t, kk), starts, axis=1)
 
 
-def point_clearance(sdf, points: np.ndarray, band: float, tile: int = 32) -> np.ndarray:
+def _tiles(points: np.ndarray, tile: int) -> np.ndarray:
+    """(T, Q, 3) points as (T · ⌈Q / tile⌉, tile, 3) runs of neighbours (a palm box's face grid
+    is laid out row by row); each frame's last run is padded with its last point."""
+    pad = (-points.shape[1]) % tile
+    if pad:
+        points = np.concatenate([points, np.repeat(points[:, -1:], pad, axis=1)], axis=1)
+    return np.ascontiguousarray(points.reshape(-1, tile, 3))
+
+
+def point_clearance(sdf, points: np.ndarray, band: float, tile: int = POINT_TILE
+                    ) -> np.ndarray:
     """(T, Q) signed distance of points (T, Q, 3): exact wherever it is below `band`, elsewhere
     a lower bound that is not.
 
-    The points go in tiles of `tile` neighbours (a palm box's face grid is laid out row by
-    row): a tile whose bounding sphere lies farther than `band` from the surface, by one
-    query at its centre (`point_set_clearance`), is not measured point by point. On a CUDA SDF
-    every point is measured (`capsule_depth`).
+    A tile of `tile` neighbours whose bounding sphere lies farther than `band` from the
+    surface, by one query at its centre (`point_set_clearance`), is not measured point by
+    point. On a CUDA SDF every point is measured (`capsule_depth`).
     """
     t, q = points.shape[:2]
     if not sdf.device.is_cpu or t * q == 0:
         return -capsule_depth(sdf, points, points, np.zeros(q))
-    pad = (-q) % tile
-    if pad:
-        points = np.concatenate([points, np.repeat(points[:, -1:], pad, axis=1)], axis=1)
-    sets = np.ascontiguousarray(points.reshape(-1, tile, 3))
+    sets = _tiles(points, tile)
     low = sdf.point_set_clearance(sets)
     out = np.repeat(low, tile).reshape(len(sets), tile)
     near = np.flatnonzero(low < band)
     if near.size:
         exact = sdf.signed_distance(sets[near].reshape(-1, 3)).sdf
         out[near] = np.asarray(exact, dtype=np.float64).reshape(-1, tile)
-    return out.reshape(t, q + pad)[:, :q]
+    return out.reshape(t, -1)[:, :q]
 
 
 def _capsule_depth_on_device(sdf, a, b, r) -> np.ndarray:
@@ -218,9 +225,12 @@ def _boxes_vs_sdf(sdf, p: np.ndarray, weights: list[np.ndarray], threads: int = 
     """
     if not sdf.device.is_cpu:
         return _boxes_on_device(sdf, p, weights)
-    return np.stack([-sdf.point_set_clearance(np.einsum("qp,tpk->tqk", w, p[:, i]),
-                                              threads=threads)
-                     for i, w in enumerate(weights)], axis=1)
+    t = p.shape[0]
+    # In tiles of neighbouring face points, so that only the part of a box near the surface
+    # is measured point by point; a culled tile's bound is positive, so a depth stays exact.
+    return np.stack([-sdf.point_set_clearance(
+        _tiles(np.einsum("qp,tpk->tqk", w, p[:, i]), POINT_TILE), threads=threads
+    ).reshape(t, -1).min(axis=1) for i, w in enumerate(weights)], axis=1)
 
 
 def _boxes_on_device(sdf, p: np.ndarray, weights: list[np.ndarray]) -> np.ndarray:

@@ -40,7 +40,7 @@ SAMPLE_ERROR_M = 2.5e-4
 MIN_RADIUS_M = 5e-4  # the radius that sets the sample spacing of zero-radius segments
 # Points on a palm box's faces are queried at most this far apart, for the same reason.
 BOX_SPACING_M = 0.003
-POINT_TILE = 32  # ... and culled in runs of this many neighbours
+POINT_TILE = 16  # ... and culled in runs of this many neighbours
 SDF_REACH_M = 0.10
 WINDING_ACCURACY = 1.0
 

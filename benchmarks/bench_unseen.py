@@ -65,6 +65,8 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=50)
     parser.add_argument("--pitch-model", choices=("tiny", "full"), default=None,
                         help="the features' torchcrepe model (default: the checkpoint's)")
+    parser.add_argument("--revoice", action="store_true",
+                        help="the model hears each recording played again in its own voice")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, help="write every row here")
@@ -92,7 +94,7 @@ def main() -> int:
                                   conditions=not args.no_conditions, seed=seed,
                                   steps=args.steps, refine=args.refine, device=args.device,
                                   role="selection" if args.selection else "evaluation",
-                                  pitch_model=args.pitch_model)
+                                  pitch_model=args.pitch_model, revoice=args.revoice)
             rows += [dict(r, seed=seed, model=label or path) for r in run_benchmark(
                 model, config, progress=lambda r: print(
                     f"  {r['etude']:<18} {r['voice']:<22} played "

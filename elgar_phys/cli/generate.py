@@ -204,7 +204,7 @@ def _generate_config(args: argparse.Namespace):
     try:
         return GenerateConfig(seed=args.seed, guidance=args.guidance, steps=args.steps,
                               device=args.device, precision=args.precision,
-                              **_refine_options(args))
+                              revoice=args.revoice, **_refine_options(args))
     except ValueError as err:
         raise flag_error(err, FLAG_NAMES) from None
 
@@ -279,6 +279,9 @@ def register(subparsers) -> None:
     p.add_argument("--precision", default="auto",
                    help="the denoiser's matrix work: auto (bfloat16 where the device runs it "
                         "natively), float32 or bfloat16")
+    p.add_argument("--revoice", action="store_true",
+                   help="let the model hear the recording's notes played in the project's own "
+                        "voice (transcribed from the check's f0) instead of the recording")
     p.add_argument("--refine", action="store_true",
                    help="physics guidance of the sampler, then a short post-hoc projection "
                         "(elgar_phys.physics.guidance, elgar_phys.physics.refine)")

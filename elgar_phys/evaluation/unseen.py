@@ -43,6 +43,7 @@ class UnseenConfig:
     device: str = "cpu"
     role: str = "evaluation"  # or "selection": the training fonts, for choosing a model
     pitch_model: str | None = None  # the features' tracker; None: the model's own
+    revoice: bool = False  # the model hears the recording played again in its own voice
 
     def __post_init__(self) -> None:
         if self.role not in ("evaluation", "selection"):
@@ -146,7 +147,12 @@ def run_piece(piece: Piece, model, config: UnseenConfig,
               pitch_config=None) -> dict:
     """Generate from the piece's recording (through a file, as a user would) and score it."""
     from elgar_phys.audio.f0 import PitchConfig, estimate_f0
-    from elgar_phys.pipeline.generate import f0_from_features, generate, input_features
+    from elgar_phys.pipeline.generate import (
+        GenerateConfig,
+        f0_from_features,
+        generate,
+        recording_features,
+    )
     from elgar_phys.synth.sound import write_wav
 
     spec = model.feature_spec
@@ -154,7 +160,8 @@ def run_piece(piece: Piece, model, config: UnseenConfig,
         spec = replace(spec, pitch_model=config.pitch_model)
     with tempfile.TemporaryDirectory() as tmp:
         path = write_wav(Path(tmp) / f"{piece.etude}.wav", piece.audio, piece.sample_rate)
-        features = input_features(spec, audio=path, device=config.device)
+        features = recording_features(spec, path, GenerateConfig(
+            seed=config.seed, device=config.device, revoice=config.revoice))
         motion = generate(features=features, checkpoint=model, seed=config.seed,
                           guidance=config.guidance,
                           steps=config.steps, device=config.device, refine=config.refine,

@@ -313,7 +313,7 @@ def run_group(recordings: list[Path], out_dir: Path, model, config: BatchConfig,
               progress: Callable[[str, int, int], None] | None = None) -> Iterator[FileResult]:
     """`run_one` of each recording, the playing ones sampled together first. A recording whose
     features cannot be made here is left to `run_one`, which reports why."""
-    from elgar_phys.pipeline.generate import input_features, is_resting, sample_many_vectors
+    from elgar_phys.pipeline.generate import is_resting, recording_features, sample_many_vectors
 
     if len(recordings) == 1:
         log.info("%s: generating", recordings[0].name)
@@ -322,7 +322,7 @@ def run_group(recordings: list[Path], out_dir: Path, model, config: BatchConfig,
     features: list[np.ndarray | None] = []
     for r in recordings:
         try:
-            features.append(input_features(model.feature_spec, r, device=config.generate.device))
+            features.append(recording_features(model.feature_spec, r, config.generate))
         except (UsageError, OSError):
             features.append(None)
     playing = [i for i, f in enumerate(features)

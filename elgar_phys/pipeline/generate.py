@@ -84,6 +84,9 @@ class GenerateConfig:
     # 2.0 mm and clip 4's from 15.0 to 6.5 mm and left the other three pieces as they were
     # (experiments/model_table.py --refine [--no-repair]); a sample that passes early is untouched.
     refine_repair: bool = True
+    # The model hears the recording played again in the project's own voice (the notes of the
+    # check's f0, elgar_phys.pipeline.revoice) rather than the recording itself.
+    revoice: bool = False
 
     def windows_at_once(self) -> tuple[int, int]:
         """(chunk_windows, batch_windows) with the device's defaults filled in."""
@@ -210,6 +213,36 @@ def input_features(spec, audio: str | Path | None = None, features: str | Path |
             raise UsageError("this model reads precomputed features: give a features .npy")
         path = Path(audio) if audio is not None else demo_audio_path()
         return features_from_file(path, spec, device=device, progress=progress)
+    except (AudioError, FeatureError) as err:
+        raise UsageError(str(err)) from None
+
+
+def recording_features(spec, audio: str | Path | None, config: GenerateConfig,
+                       progress: Callable[[int, int], None] | None = None) -> np.ndarray:
+    """The features the model hears for a recording (the demo's if None): its own, or with
+    `config.revoice` those of its notes played in the project's voice."""
+    if config.revoice:
+        return revoiced_features(spec, audio, config, progress)
+    return input_features(spec, audio, None, config.device, progress)
+
+
+def revoiced_features(spec, audio: str | Path | None, config: GenerateConfig,
+                      progress: Callable[[int, int], None] | None = None) -> np.ndarray:
+    """The features of the recording played again in the project's own voice
+    (`elgar_phys.pipeline.revoice`), frame for frame as long as the recording's own."""
+    from elgar_phys.audio.decode import AudioError, audio_duration_s
+    from elgar_phys.audio.features import FeatureError, compute_features, num_feature_frames
+    from elgar_phys.pipeline.revoice import RevoiceConfig, revoiced_samples
+
+    if spec.kind != "audio":
+        raise UsageError("this model reads precomputed features: give a features .npy")
+    path = Path(audio) if audio is not None else demo_audio_path()
+    try:
+        count = num_feature_frames(int(round(audio_duration_s(path) * spec.sample_rate)),
+                                   spec.sample_rate, spec.fps)
+        samples, _ = revoiced_samples(path, spec.fps, spec.sample_rate,
+                                      RevoiceConfig(seed=config.seed))
+        return compute_features(samples, spec.sample_rate, spec, count, config.device, progress)
     except (AudioError, FeatureError) as err:
         raise UsageError(str(err)) from None
 
@@ -397,6 +430,8 @@ def generate_detailed(audio: str | Path | None = None,
         feats = np.asarray(features, dtype=np.float32)
         if feats.ndim != 2 or feats.shape[1] != spec.dim or len(feats) == 0:
             raise UsageError(f"features must be (T, {spec.dim}), got {feats.shape}")
+    elif features is None:
+        feats = recording_features(spec, audio, config, stage("features"))
     else:
         feats = input_features(spec, audio, features, config.device, stage("features"))
     pitch = f0_from_features(feats, spec)

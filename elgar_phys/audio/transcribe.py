@@ -1,0 +1,133 @@
+"""Notes from a pitch track: where each played note starts and stops, its pitch, its loudness and
+whether it starts a new bow stroke.
+
+A recording of another cello carries its notes in a timbre the model may never have heard; the
+notes themselves (f0, voicing, onsets, loudness) are what transfers. `transcribe` reads them
+frame by frame from an f0 track and the signal's level, so that they can be played again in a
+voice the model knows (`elgar_phys.pipeline.revoice`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import median_filter
+
+LOWEST_MIDI = 36  # C2, the open C string
+HIGHEST_MIDI = 81  # A5: higher notes are read an octave down (a harmonic, or a tracker's slip)
+
+
+@dataclass(frozen=True)
+class TranscribeConfig:
+    min_note_frames: int = 3  # a shorter run of one pitch joins the note before it
+    bridge_frames: int = 2  # unvoiced gaps this short inside a phrase are bridged
+    smooth_frames: int = 5  # median over the semitone track (vibrato, tracker jitter)
+    onset_db: float = 6.0  # a rise of the level this big out of a dip starts a new stroke
+    onset_window: int = 4  # ... the dip within this many frames before the rise
+    level_range_db: float = 40.0  # loudness 0.15 .. 1 spans this far under the loudest frame
+    max_stroke_s: float = 3.5  # a slur is broken into new strokes after this long
+    # A pitch change without an onset keeps the bow (a slur); False: every note is a stroke.
+    slur_pitch_changes: bool = True
+
+
+@dataclass(frozen=True)
+class TranscribedNote:
+    start: int  # first frame
+    stop: int  # one past the last frame
+    pitch: int  # MIDI
+    loudness: float  # 0..1
+    new_bow: bool  # starts a stroke (after a rest, at an articulated onset, or a long slur)
+
+
+def frame_level_db(samples: np.ndarray, sr: int, count: int, fps: float,
+                   width: int = 1024) -> np.ndarray:
+    """(count,) RMS level in dBFS of a `width`-sample window centred on each frame."""
+    x = np.asarray(samples, dtype=np.float64)
+    centres = np.round(np.arange(count) * sr / fps).astype(np.int64)
+    padded = np.pad(x * x, (width // 2, width - width // 2 + max(0, centres[-1] - x.size + 1)))
+    csum = np.concatenate([[0.0], np.cumsum(padded)])
+    energy = (csum[centres + width] - csum[centres]) / width
+    return 10.0 * np.log10(np.maximum(energy, 1e-12))
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) of every run of True."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True))
+
+
+def _bridge(mask: np.ndarray, frames: int) -> np.ndarray:
+    """`mask` with False runs of at most `frames` between two True frames set True."""
+    out = mask.copy()
+    for a, b in _runs(~mask):
+        if a > 0 and b < len(mask) and b - a <= frames:
+            out[a:b] = True
+    return out
+
+
+def _fold(midi: int) -> int:
+    while midi > HIGHEST_MIDI:
+        midi -= 12
+    while midi < LOWEST_MIDI:
+        midi += 12
+    return midi
+
+
+def _onsets(level_db: np.ndarray, config: TranscribeConfig) -> np.ndarray:
+    """(T,) bool: the dip out of which the level rises `onset_db` within `onset_window`
+    frames (a bow change is the dip: the string stops and starts again)."""
+    w = config.onset_window
+    padded = np.concatenate([np.full(w, np.inf), level_db])
+    windows = np.lib.stride_tricks.sliding_window_view(padded[:-1], w)
+    dip = windows.min(axis=1)
+    rise = level_db - dip >= config.onset_db
+    first = np.flatnonzero(rise & ~np.concatenate([[False], rise[:-1]]))
+    out = np.zeros(len(level_db), dtype=bool)
+    out[first - w + windows[first].argmin(axis=1)] = True
+    return out
+
+
+def transcribe(f0_hz: np.ndarray, voiced: np.ndarray, level_db: np.ndarray, fps: float,
+               config: TranscribeConfig = TranscribeConfig()) -> list[TranscribedNote]:
+    """The notes of a monophonic line from its f0 (Hz, 0 where unvoiced), voicing and level
+    per frame, in time order without overlaps; frames between notes are rests."""
+    f0 = np.asarray(f0_hz, dtype=np.float64)
+    played = _bridge(np.asarray(voiced, dtype=bool) & (f0 > 0), config.bridge_frames)
+    if not played.any():
+        return []
+    frames = np.arange(len(f0))
+    known = f0 > 0
+    semis = 69.0 + 12.0 * np.log2(np.maximum(f0, 1e-6) / 440.0)
+    # Bridged frames take the pitch of their neighbours.
+    semis = np.interp(frames, frames[known], semis[known]) if known.any() else semis
+    onset = _onsets(level_db, config)
+    peak = float(np.max(level_db[played]))
+    loud = np.clip(0.15 + 0.85 * (1.0 + (level_db - peak) / config.level_range_db), 0.15, 1.0)
+    notes: list[TranscribedNote] = []
+    stroke_start = 0
+    for a, b in _runs(played):
+        smooth = median_filter(semis[a:b], size=min(config.smooth_frames, b - a), mode="nearest")
+        rounded = np.round(smooth).astype(np.int64)
+        # A new note where the rounded pitch changes for at least min_note_frames, or at an
+        # onset; shorter pitch runs stay in the note before them.
+        starts = [a]
+        for t in range(a + 1, b):
+            if t - starts[-1] < config.min_note_frames:
+                continue
+            here = rounded[t - a]
+            held = rounded[t - a:t - a + config.min_note_frames]
+            changed = here != rounded[starts[-1] - a] and np.all(held == here) \
+                and len(held) == config.min_note_frames
+            if changed or onset[t]:
+                starts.append(t)
+        for i, s in enumerate(starts):
+            e = starts[i + 1] if i + 1 < len(starts) else b
+            pitch = _fold(int(np.round(np.median(smooth[s - a:e - a]))))
+            new_bow = (i == 0 or bool(onset[s]) or not config.slur_pitch_changes
+                       or (s - stroke_start) / fps >= config.max_stroke_s)
+            if new_bow:
+                stroke_start = s
+            notes.append(TranscribedNote(int(s), int(e), pitch, float(np.mean(loud[s:e])),
+                                         new_bow))
+    return notes

@@ -1,7 +1,7 @@
 """Checkpoints on the shared real recording, with the real performance as the reference.
 
     .venv/bin/python experiments/real_recording_table.py [--reference ../shared/reference] \
-        [--model NAME=CHECKPOINT ...] [--refine] [--seed S]
+        [--model NAME=CHECKPOINT ...] [--refine] [--seed S] [--revoice]
 
 Each model generates from `spd_cello01/cello01.wav` (seed 0 unless --seed, DDIM 50, w 2); the
 sample is checked against the recording's f0 (torchcrepe) and, for BF1 and BCS, against the
@@ -45,6 +45,8 @@ def main() -> None:
     parser.add_argument("--guidance", type=float, default=GUIDANCE, help="CFG weight w")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0, help="the samples' seed")
+    parser.add_argument("--revoice", action="store_true",
+                        help="each model hears the recording played again in its own voice")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -69,7 +71,7 @@ def main() -> None:
         model = load_checkpoint(path, "cpu")
         for refine in (False, True) if args.refine else (False,):
             motion = generate(wav, checkpoint=model, refine=refine, guidance=args.guidance,
-                              seed=args.seed)
+                              seed=args.seed, revoice=args.revoice)
             n = min(motion.num_frames, real.num_frames)  # the recording's f0 is computed once
             report = check_motion(motion.slice(0, n), targets_window(targets, 0, n),
                                   reference=real.slice(0, n), config=config)

@@ -49,9 +49,10 @@ def test_legato_change_is_slurred_and_glitches_are_ignored() -> None:
     level = np.full(len(f0), -20.0)  # no dip: one bow
     f0[8] *= 2.0  # a one-frame octave slip of the tracker
     voiced[30] = False  # and a dropped frame
-    notes = transcribe(f0, voiced, level, FPS)
+    notes = transcribe(f0, voiced, level, FPS, TranscribeConfig(slur_pitch_changes=True))
     assert [(n.pitch, n.start, n.stop, n.new_bow) for n in notes] == [
         (55, 0, 20, True), (59, 20, 40, False)]
+    assert [n.new_bow for n in transcribe(f0, voiced, level, FPS)] == [True, True]
 
 
 def test_out_of_range_is_folded_and_silence_has_no_notes() -> None:
@@ -63,7 +64,7 @@ def test_out_of_range_is_folded_and_silence_has_no_notes() -> None:
 def test_a_long_slur_is_broken_into_strokes() -> None:
     f0, voiced, _ = _track([(60, 50), (60, 52), (60, 53)], vibrato_cents=0.0)
     notes = transcribe(f0, voiced, np.full(len(f0), -20.0), FPS,
-                       TranscribeConfig(max_stroke_s=3.0))
+                       TranscribeConfig(max_stroke_s=3.0, slur_pitch_changes=True))
     assert [n.new_bow for n in notes] == [True, False, True]
 
 
@@ -79,7 +80,7 @@ def test_score_keeps_the_recording_frames() -> None:
 
     f0, voiced, level = _track([(7, None), (15, 50), (12, 52), (6, None), (20, 57)])
     level[22:] = -20.0  # the second note slurred to the first
-    notes = transcribe(f0, voiced, level, FPS)
+    notes = transcribe(f0, voiced, level, FPS, TranscribeConfig(slur_pitch_changes=True))
     score = score_of(notes, 80, FPS)
     plan = plan_performance(score, fps=FPS)
     assert plan.num_frames == 80
@@ -116,11 +117,6 @@ def test_revoiced_recording_sounds_the_same_notes(tmp_path: Path) -> None:
         assert hz.size > 10 and np.median(np.abs(1200 * np.log2(hz / _hz(n.pitch)))) < 30
 
 
-def test_every_note_a_stroke_when_asked() -> None:
-    f0, voiced, _ = _track([(20, 55), (20, 59)], vibrato_cents=0.0)
-    notes = transcribe(f0, voiced, np.full(len(f0), -20.0), FPS,
-                       TranscribeConfig(slur_pitch_changes=False))
-    assert [n.new_bow for n in notes] == [True, True]
 
 
 def test_generate_revoice_writes_a_motion_as_long_as_the_recording(tmp_path: Path) -> None:

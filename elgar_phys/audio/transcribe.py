@@ -27,8 +27,10 @@ class TranscribeConfig:
     onset_window: int = 4  # ... the dip within this many frames before the rise
     level_range_db: float = 40.0  # loudness 0.15 .. 1 spans this far under the loudest frame
     max_stroke_s: float = 3.5  # a slur is broken into new strokes after this long
-    # A pitch change without an onset keeps the bow (a slur); False: every note is a stroke.
-    slur_pitch_changes: bool = True
+    # True: a pitch change without an onset keeps the bow (a slur). Onsets are faint in a
+    # reverberant room, so most slurs read this way are détaché: by default every note is a
+    # stroke (benchmarks/bench_unseen.py --selection --revoice, docs/unseen.md).
+    slur_pitch_changes: bool = False
 
 
 @dataclass(frozen=True)

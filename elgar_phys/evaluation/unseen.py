@@ -25,6 +25,8 @@ EVALUATION_VOICES = ("sf:fluidr3", "sf:musescore_general")
 # The training soundfonts play the same études to choose between models: pieces no model trained
 # on, in timbres they did, so that the evaluation fonts never take part in a choice.
 SELECTION_VOICES = ("sf:timgm6mb", "sf:csound_gm", "sf:opl3")
+# The project's own synthetic voices may play the selection set too: what the model knows best.
+OWN_VOICES = ("bowed", "helmholtz")
 STEADY_TOLERANCE_CENTS = 50.0
 
 
@@ -49,6 +51,8 @@ class UnseenConfig:
         if self.role not in ("evaluation", "selection"):
             raise ValueError(f"role must be 'evaluation' or 'selection', not {self.role!r}")
         for voice in self.voices:
+            if self.role == "selection" and voice in OWN_VOICES:
+                continue
             if not voice.startswith("sf:") or soundfont_role(voice) != self.role.replace(
                     "selection", "training"):
                 kind = "evaluation-only" if self.role == "evaluation" else "training"

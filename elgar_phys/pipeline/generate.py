@@ -380,7 +380,8 @@ def generate(audio: str | Path | None = None, features: str | Path | np.ndarray 
              checkpoint: LoadedModel | str | Path | None = None, seed: int = 0,
              guidance: float | None = None, steps: int | None = None, device: str = "cpu",
              refine: bool = False, overlap: int = OVERLAP_FRAMES,
-             warn: Callable[[str], None] | None = None, repair: bool = True) -> Motion:
+             warn: Callable[[str], None] | None = None, repair: bool = True,
+             revoice: bool = False) -> Motion:
     """Motion for a recording (the shipped demo when neither `audio` nor `features` is given).
 
     `features` is a (T, F) array or a `.npy` file of raw features in the checkpoint's feature
@@ -388,11 +389,11 @@ def generate(audio: str | Path | None = None, features: str | Path | np.ndarray 
     performer and a warning instead of a sample. `guidance`, `steps`: CFG weight and DDIM steps
     (None: the checkpoint's). `refine`: physics guidance of the sampler, then the post-hoc
     projection of elgar_phys.physics.refine (`GenerateConfig.guide`, `refine_steps`); `repair`:
-    with `GenerateConfig.refine_repair`.
+    with `GenerateConfig.refine_repair`; `revoice`: `GenerateConfig.revoice`.
     """
     return generate_detailed(audio, features, checkpoint, GenerateConfig(
         seed=seed, guidance=guidance, steps=steps, overlap=overlap, device=device,
-        refine_repair=repair),
+        refine_repair=repair, revoice=revoice),
         refine=refine, warn=warn).motion
 
 

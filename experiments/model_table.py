@@ -10,7 +10,9 @@ the worst penetration over pair classes (max depth, share of penetrating frames;
 clips, then the worst clip's), jerk and played-pitch accuracy, per model; with --refine, each
 model's `generate --refine` samples (the defaults) in a second row (--only-refined: that row
 alone; --no-repair: without the repair of stuck runs). --per-clip also prints every clip's
-figures; --clips limits the split to the clips named.
+figures; --clips limits the split to the clips named; --revoice generates from each clip's
+recording played again in the model's own voice (`generate --revoice`) rather than from the
+set's features.
 """
 
 from __future__ import annotations
@@ -36,14 +38,14 @@ def held_out(data: Path, split: str) -> list[str]:
 
 
 def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance: float,
-             device: str, refine: bool = False, repair: bool = True, seed: int = 0
-             ) -> list[dict]:
+             device: str, refine: bool = False, repair: bool = True, seed: int = 0,
+             revoice: bool = False) -> list[dict]:
     from elgar_phys.audio.features import FeatureSpec
     from elgar_phys.audio.targets import targets_from_audio
     from elgar_phys.check.measure import CheckConfig, check_motion
     from elgar_phys.model.checkpoint import load_checkpoint
     from elgar_phys.motion.file import load_motion
-    from elgar_phys.pipeline.generate import generate
+    from elgar_phys.pipeline.generate import GenerateConfig, generate, recording_features
 
     model = load_checkpoint(checkpoint, device)
     manifest = json.loads((data / "manifest.json").read_text())
@@ -53,6 +55,9 @@ def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance
     rows = []
     for name in names:
         features = np.load(data / "features" / f"{name}.npy").astype(np.float32)[:, :columns]
+        if revoice:  # the clip's recording played again in the model's own voice
+            features = recording_features(model.feature_spec, data / "clips" / f"{name}.wav",
+                                          GenerateConfig(seed=seed, device=device, revoice=True))
         motion = generate(features=features, checkpoint=model, seed=seed, guidance=guidance,
                           steps=steps, device=device, refine=refine, repair=repair)
         reference = load_motion(data / "clips" / f"{name}.npz")
@@ -93,6 +98,8 @@ def main() -> None:
     parser.add_argument("--no-repair", action="store_true",
                         help="refine without GenerateConfig.refine_repair (stuck runs' repair)")
     parser.add_argument("--only-refined", action="store_true", help="skip the plain rows")
+    parser.add_argument("--revoice", action="store_true",
+                        help="generate from each recording played again in the model's voice")
     parser.add_argument("--clips", nargs="+", default=None, help="only these clips of the split")
     parser.add_argument("--per-clip", action="store_true", help="also every clip's figures")
     args = parser.parse_args()
@@ -109,8 +116,9 @@ def main() -> None:
         modes = (True,) if args.only_refined else (False, True) if args.refine else (False,)
         for refine in modes:
             rows = evaluate(args.data, names, checkpoint, args.steps, args.guidance,
-                            args.device, refine, not args.no_repair, args.seed)
-            cells = [(label or checkpoint) + (", --refine" if refine else "")
+                            args.device, refine, not args.no_repair, args.seed, args.revoice)
+            cells = [(label or checkpoint) + (", --revoice" if args.revoice else "")
+                     + (", --refine" if refine else "")
                      + (" (no repair)" if refine and args.no_repair else "")]
             cells += [f"{mean(rows, key) * scale:.2f}" if key in ("bf1", "bcs")
                       else f"{mean(rows, key) * scale:.1f}" for _, key, scale in COLUMNS]

@@ -139,3 +139,15 @@ def test_generate_revoice_writes_a_motion_as_long_as_the_recording(tmp_path: Pat
     # The motion's f0 is the revoiced notes': D3 throughout the played part.
     f0 = motion.f0[15:65]
     assert np.median(np.abs(1200 * np.log2(f0[f0 > 0] / _hz(50)))) < 30
+
+
+def test_polarity_alone_equals_the_features_columns() -> None:
+    from elgar_phys.audio.features import FeatureSpec, compute_features, polarity_features
+
+    spec = FeatureSpec()
+    sr = 16000
+    t = np.arange(int(1.5 * sr)) / sr
+    saw = 0.4 * (2 * ((110.0 * t) % 1.0) - 1) * np.sign(np.sin(2 * np.pi * 1.3 * t))
+    feats = compute_features(saw.astype(np.float32), sr, spec)
+    np.testing.assert_array_equal(polarity_features(saw, sr, spec, len(feats)),
+                                  feats[:, spec.slices()["polarity"]])

@@ -355,6 +355,17 @@ def compute_features(samples: np.ndarray, sr: int, spec: FeatureSpec = FeatureSp
     return out
 
 
+def polarity_features(samples: np.ndarray, sr: int, spec: FeatureSpec, num_frames: int
+                      ) -> np.ndarray:
+    """(num_frames, N_POLARITY) the polarity columns alone (`polarity_columns`) of mono
+    `samples` at `sr`, as `compute_features` makes them."""
+    from elgar_phys.audio.decode import resample
+
+    samples = resample(np.asarray(samples, dtype=np.float32), sr, spec.sample_rate)
+    centres = frame_centres(0, num_frames, spec.sample_rate, spec.fps)
+    return polarity_columns(samples, centres, spec.n_fft)
+
+
 def features_from_file(path: str | os.PathLike, spec: FeatureSpec = FeatureSpec(),
                        num_frames: int | None = None, device: str = "cpu",
                        progress=None) -> np.ndarray:

@@ -229,9 +229,17 @@ def recording_features(spec, audio: str | Path | None, config: GenerateConfig,
 def revoiced_features(spec, audio: str | Path | None, config: GenerateConfig,
                       progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """The features of the recording played again in the project's own voice
-    (`elgar_phys.pipeline.revoice`), frame for frame as long as the recording's own."""
-    from elgar_phys.audio.decode import AudioError, audio_duration_s
-    from elgar_phys.audio.features import FeatureError, compute_features, num_feature_frames
+    (`elgar_phys.pipeline.revoice`), frame for frame as long as the recording's own, with the
+    recording's own polarity columns: the waveform's sign, which turns with the bow, is the
+    cue the model reads the bowing from, and the planners' bowing is not the player's."""
+    from elgar_phys.audio.decode import AudioError, audio_duration_s, load_audio
+    from elgar_phys.audio.features import (
+        FeatureError,
+        compute_features,
+        num_feature_frames,
+        polarity_features,
+    )
+    from elgar_phys.audio.targets import AUDIO_MARGIN_S
     from elgar_phys.pipeline.revoice import RevoiceConfig, revoiced_samples
 
     if spec.kind != "audio":
@@ -240,9 +248,17 @@ def revoiced_features(spec, audio: str | Path | None, config: GenerateConfig,
     try:
         count = num_feature_frames(int(round(audio_duration_s(path) * spec.sample_rate)),
                                    spec.sample_rate, spec.fps)
+        # The span the check of the motion tracks, so that both read one cached f0 track.
+        span = count / spec.fps + AUDIO_MARGIN_S
         samples, _ = revoiced_samples(path, spec.fps, spec.sample_rate,
-                                      RevoiceConfig(seed=config.seed))
-        return compute_features(samples, spec.sample_rate, spec, count, config.device, progress)
+                                      RevoiceConfig(seed=config.seed), max_seconds=span)
+        feats = compute_features(samples, spec.sample_rate, spec, count, config.device,
+                                 progress)
+        columns = spec.slices().get("polarity")
+        if columns is not None:
+            own, sr = load_audio(path, spec.sample_rate, span)
+            feats[:, columns] = polarity_features(own, sr, spec, count)
+        return feats
     except (AudioError, FeatureError) as err:
         raise UsageError(str(err)) from None
 

@@ -55,18 +55,20 @@ def score_of(notes: list[TranscribedNote], num_frames: int, fps: float):
 
 
 def revoiced_samples(path: str | Path, fps: float, sample_rate: int,
-                     config: RevoiceConfig = RevoiceConfig()
+                     config: RevoiceConfig = RevoiceConfig(), max_seconds: float | None = None
                      ) -> tuple[np.ndarray, list[TranscribedNote]]:
-    """The recording at `path` played in `config.voice` at `sample_rate`, as long as the
-    recording, and the notes it was transcribed to."""
+    """The first `max_seconds` (all if None) of the recording at `path` played in
+    `config.voice` at `sample_rate`, as long as that span, and the notes it was transcribed
+    to. The span is the check's when it covers the same frames, so the f0 track is tracked
+    once for both (it is cached by audio, configuration and span)."""
     from elgar_phys.audio.decode import PITCH_SR, load_audio
     from elgar_phys.audio.f0 import pitch_track
     from elgar_phys.audio.transcribe import frame_level_db, transcribe
     from elgar_phys.synth.plan import plan_performance
     from elgar_phys.synth.sound import render_audio
 
-    track = pitch_track(path, config.pitch)
-    samples, sr = load_audio(path, PITCH_SR)
+    track = pitch_track(path, config.pitch, max_seconds=max_seconds)
+    samples, sr = load_audio(path, PITCH_SR, max_seconds)
     count = len(track)
     level = frame_level_db(samples, sr, count, track.fps)
     notes = transcribe(track.f0_hz, track.voiced, level, track.fps, config.transcribe)

@@ -151,3 +151,12 @@ def test_polarity_alone_equals_the_features_columns() -> None:
     feats = compute_features(saw.astype(np.float32), sr, spec)
     np.testing.assert_array_equal(polarity_features(saw, sr, spec, len(feats)),
                                   feats[:, spec.slices()["polarity"]])
+
+
+def test_strokes_follow_the_bow_cue_where_given() -> None:
+    f0, voiced, _ = _track([(20, 55), (20, 59), (30, 57)], vibrato_cents=0.0)
+    level = np.full(len(f0), -20.0)  # no onsets: only the cue tells the strokes apart
+    sign = np.concatenate([np.ones(40), -np.ones(15), np.ones(15)])  # a turn inside the G
+    notes = transcribe(f0, voiced, level, FPS, bow_sign=sign)
+    assert [(n.pitch, n.start, n.new_bow) for n in notes] == [
+        (55, 0, True), (59, 20, False), (57, 40, True), (57, 55, True)]

@@ -31,6 +31,7 @@ class TranscribeConfig:
     # reverberant room, so most slurs read this way are détaché: by default every note is a
     # stroke (benchmarks/bench_unseen.py --selection --revoice, docs/unseen.md).
     slur_pitch_changes: bool = False
+    bow_cue_min: float = 0.1  # a bow cue (see `transcribe`) this faint has no sign
 
 
 @dataclass(frozen=True)
@@ -91,9 +92,12 @@ def _onsets(level_db: np.ndarray, config: TranscribeConfig) -> np.ndarray:
 
 
 def transcribe(f0_hz: np.ndarray, voiced: np.ndarray, level_db: np.ndarray, fps: float,
-               config: TranscribeConfig = TranscribeConfig()) -> list[TranscribedNote]:
+               config: TranscribeConfig = TranscribeConfig(),
+               bow_sign: np.ndarray | None = None) -> list[TranscribedNote]:
     """The notes of a monophonic line from its f0 (Hz, 0 where unvoiced), voicing and level
-    per frame, in time order without overlaps; frames between notes are rests."""
+    per frame, in time order without overlaps; frames between notes are rests. `bow_sign`
+    (T,): a per-frame cue whose sign turns with the bow (the waveform's polarity); where
+    given, a stroke lasts while its sign holds, and a turn starts a new note and stroke."""
     f0 = np.asarray(f0_hz, dtype=np.float64)
     played = _bridge(np.asarray(voiced, dtype=bool) & (f0 > 0), config.bridge_frames)
     if not played.any():
@@ -106,6 +110,11 @@ def transcribe(f0_hz: np.ndarray, voiced: np.ndarray, level_db: np.ndarray, fps:
     onset = _onsets(level_db, config)
     peak = float(np.max(level_db[played]))
     loud = np.clip(0.15 + 0.85 * (1.0 + (level_db - peak) / config.level_range_db), 0.15, 1.0)
+    sign = None
+    if bow_sign is not None:  # no sign where the cue is too faint to tell (a sine has none)
+        cue = median_filter(np.asarray(bow_sign, dtype=np.float64), size=config.smooth_frames,
+                            mode="nearest")
+        sign = np.where(np.abs(cue) >= config.bow_cue_min, np.sign(cue), 0.0)
     notes: list[TranscribedNote] = []
     stroke_start = 0
     for a, b in _runs(played):
@@ -121,12 +130,19 @@ def transcribe(f0_hz: np.ndarray, voiced: np.ndarray, level_db: np.ndarray, fps:
             held = rounded[t - a:t - a + config.min_note_frames]
             changed = here != rounded[starts[-1] - a] and np.all(held == here) \
                 and len(held) == config.min_note_frames
-            if changed or onset[t]:
+            turned = sign is not None and sign[t] * sign[t - 1] < 0 and bool(
+                np.all(sign[t:t + config.min_note_frames] == sign[t]))
+            if changed or onset[t] or turned:
                 starts.append(t)
         for i, s in enumerate(starts):
             e = starts[i + 1] if i + 1 < len(starts) else b
             pitch = _fold(int(np.round(np.median(smooth[s - a:e - a]))))
-            new_bow = (i == 0 or bool(onset[s]) or not config.slur_pitch_changes
+            if sign is None:
+                keeps = config.slur_pitch_changes
+            else:  # the stroke goes on while the cue's sign holds
+                keeps = i > 0 and np.sign(sign[s:e].sum()) == np.sign(
+                    sign[starts[i - 1]:s].sum())
+            new_bow = (i == 0 or bool(onset[s]) or not keeps
                        or (s - stroke_start) / fps >= config.max_stroke_s)
             if new_bow:
                 stroke_start = s

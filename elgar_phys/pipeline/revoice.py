@@ -26,6 +26,10 @@ class RevoiceConfig:
     seed: int = 0
     pitch: PitchConfig = field(default_factory=PitchConfig)  # the check's tracker
     transcribe: TranscribeConfig = field(default_factory=TranscribeConfig)
+    # Strokes from the recording's polarity (it turns with the bow) rather than a stroke a
+    # note: the selection set played 71.5 % against 68.0 %, and the own voices' held-out
+    # pieces keep their bowing (docs/unseen.md).
+    bow_from_polarity: bool = True
 
 
 def score_of(notes: list[TranscribedNote], num_frames: int, fps: float):
@@ -71,7 +75,13 @@ def revoiced_samples(path: str | Path, fps: float, sample_rate: int,
     samples, sr = load_audio(path, PITCH_SR, max_seconds)
     count = len(track)
     level = frame_level_db(samples, sr, count, track.fps)
-    notes = transcribe(track.f0_hz, track.voiced, level, track.fps, config.transcribe)
+    cue = None
+    if config.bow_from_polarity:
+        from elgar_phys.audio.features import FeatureSpec, polarity_features
+
+        spec = FeatureSpec(fps=track.fps)
+        cue = polarity_features(samples, sr, spec, count)[:, 0]
+    notes = transcribe(track.f0_hz, track.voiced, level, track.fps, config.transcribe, cue)
     n_out = int(round(samples.size / sr * sample_rate))
     if not notes:
         return np.zeros(n_out, dtype=np.float32), notes

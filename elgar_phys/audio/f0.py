@@ -153,7 +153,7 @@ def _finish_track(f0: np.ndarray, conf: np.ndarray, gate: np.ndarray, config: Pi
                       voiced.astype(bool), float(config.fps), label)
 
 
-def _frame_rms_db(samples: np.ndarray, centres: np.ndarray, width: int) -> np.ndarray:
+def frame_rms_db(samples: np.ndarray, centres: np.ndarray, width: int) -> np.ndarray:
     """RMS level (dBFS) of a `width`-sample window around each centre, via a cumulative sum."""
     padded = np.pad(samples.astype(np.float64) ** 2, (width // 2, width - width // 2))
     csum = np.concatenate([[0.0], np.cumsum(padded)])
@@ -241,7 +241,7 @@ def _crepe_f0(samples: np.ndarray, count: int, config: PitchConfig):
     f0 = 10.0 * 2.0 ** (_local_average_cents(acts, path, bin_cents) / 1200.0)
     conf = acts[np.arange(count), path].astype(np.float64)
     centres = np.round(np.arange(count) * PITCH_SR / config.fps).astype(np.int64)
-    gate = _frame_rms_db(samples, centres, CREPE_WINDOW) >= config.silence_db
+    gate = frame_rms_db(samples, centres, CREPE_WINDOW) >= config.silence_db
     return f0, conf, gate
 
 
@@ -341,7 +341,7 @@ def _pyin_f0(samples: np.ndarray, sr: int, count: int, config: PitchConfig):
                                   frame_length=frame_length, hop_length=hop, center=True)
     f0, flag, prob = (_fit_length(a, count) for a in (f0, flag, prob))
     centres = np.arange(count) * hop
-    gate = flag.astype(bool) & (_frame_rms_db(y, centres, frame_length) >= config.silence_db)
+    gate = flag.astype(bool) & (frame_rms_db(y, centres, frame_length) >= config.silence_db)
     return np.nan_to_num(f0, nan=0.0), np.nan_to_num(prob, nan=0.0), gate
 
 

@@ -46,12 +46,10 @@ class TranscribedNote:
 def frame_level_db(samples: np.ndarray, sr: int, count: int, fps: float,
                    width: int = 1024) -> np.ndarray:
     """(count,) RMS level in dBFS of a `width`-sample window centred on each frame."""
-    x = np.asarray(samples, dtype=np.float64)
+    from elgar_phys.audio.f0 import frame_rms_db
+
     centres = np.round(np.arange(count) * sr / fps).astype(np.int64)
-    padded = np.pad(x * x, (width // 2, width - width // 2 + max(0, centres[-1] - x.size + 1)))
-    csum = np.concatenate([[0.0], np.cumsum(padded)])
-    energy = (csum[centres + width] - csum[centres]) / width
-    return 10.0 * np.log10(np.maximum(energy, 1e-12))
+    return frame_rms_db(np.asarray(samples), centres, width)
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:

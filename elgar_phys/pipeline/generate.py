@@ -250,14 +250,20 @@ def revoiced_features(spec, audio: str | Path | None, config: GenerateConfig,
                                    spec.sample_rate, spec.fps)
         # The span the check of the motion tracks, so that both read one cached f0 track.
         span = count / spec.fps + AUDIO_MARGIN_S
-        samples, _ = revoiced_samples(path, spec.fps, spec.sample_rate,
-                                      RevoiceConfig(seed=config.seed), max_seconds=span)
-        feats = compute_features(samples, spec.sample_rate, spec, count, config.device,
-                                 progress)
+        revoice = RevoiceConfig(seed=config.seed)
         columns = spec.slices().get("polarity")
+        polarity = None
         if columns is not None:
             own, sr = load_audio(path, spec.sample_rate, span)
-            feats[:, columns] = polarity_features(own, sr, spec, count)
+            polarity = polarity_features(own, sr, spec, count)
+        # The same polarity sets the strokes, where it is taken at the track's frame rate.
+        cue = polarity[:, 0] if polarity is not None and spec.fps == revoice.pitch.fps else None
+        samples, _ = revoiced_samples(path, spec.fps, spec.sample_rate, revoice,
+                                      max_seconds=span, bow_cue=cue)
+        feats = compute_features(samples, spec.sample_rate, spec, count, config.device,
+                                 progress)
+        if polarity is not None:
+            feats[:, columns] = polarity
         return feats
     except (AudioError, FeatureError) as err:
         raise UsageError(str(err)) from None

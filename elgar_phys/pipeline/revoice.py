@@ -11,7 +11,7 @@ planners choose again from the onsets.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,8 +45,7 @@ def score_of(notes: list[TranscribedNote], num_frames: int, fps: float):
         if follows:
             if out[-1].slur < 0:  # the note before opens the slur
                 group += 1
-                out[-1] = ScoreNote(out[-1].pitch, out[-1].start, out[-1].duration,
-                                    out[-1].dynamic, slur=group)
+                out[-1] = replace(out[-1], slur=group)
             slur = group
         else:
             slur = -1
@@ -59,12 +58,14 @@ def score_of(notes: list[TranscribedNote], num_frames: int, fps: float):
 
 
 def revoiced_samples(path: str | Path, fps: float, sample_rate: int,
-                     config: RevoiceConfig = RevoiceConfig(), max_seconds: float | None = None
+                     config: RevoiceConfig = RevoiceConfig(), max_seconds: float | None = None,
+                     bow_cue: np.ndarray | None = None
                      ) -> tuple[np.ndarray, list[TranscribedNote]]:
     """The first `max_seconds` (all if None) of the recording at `path` played in
     `config.voice` at `sample_rate`, as long as that span, and the notes it was transcribed
     to. The span is the check's when it covers the same frames, so the f0 track is tracked
-    once for both (it is cached by audio, configuration and span)."""
+    once for both (it is cached by audio, configuration and span). `bow_cue`: the
+    recording's first polarity column at the track's frames, where the caller has it."""
     from elgar_phys.audio.decode import PITCH_SR, load_audio
     from elgar_phys.audio.f0 import pitch_track
     from elgar_phys.audio.transcribe import frame_level_db, transcribe
@@ -77,10 +78,10 @@ def revoiced_samples(path: str | Path, fps: float, sample_rate: int,
     level = frame_level_db(samples, sr, count, track.fps)
     cue = None
     if config.bow_from_polarity:
-        from elgar_phys.audio.features import FeatureSpec, polarity_features
+        from elgar_phys.audio.features import FeatureSpec, fit_rows, polarity_features
 
-        spec = FeatureSpec(fps=track.fps)
-        cue = polarity_features(samples, sr, spec, count)[:, 0]
+        cue = (polarity_features(samples, sr, FeatureSpec(fps=track.fps), count)[:, 0]
+               if bow_cue is None else fit_rows(np.asarray(bow_cue), count))
     notes = transcribe(track.f0_hz, track.voiced, level, track.fps, config.transcribe, cue)
     n_out = int(round(samples.size / sr * sample_rate))
     if not notes:

@@ -5,6 +5,7 @@ against the written notes of the études.
     .venv/bin/python experiments/pitch_certainty.py track --out tracks.npz [--selection]
         [--etudes NAME ...] [--voices sf:NAME ...]
     .venv/bin/python experiments/pitch_certainty.py rules tracks.npz
+    .venv/bin/python experiments/pitch_certainty.py lag tracks.npz
 
 `track` renders every étude in each soundfont through its drawn recording chain (as
 benchmarks/bench_unseen.py does) and stores the written f0, the steady frames, and CREPE full's
@@ -12,7 +13,8 @@ and tiny's f0, voicing and confidence. `rules` prints, per rule, the share of th
 frames it calls unsure and how often the remaining ("sure") frames are within 50 cents of the
 written note, overall and in the worst piece. With --selection the training fonts play (the set
 on which a rule may be chosen); without it the evaluation-only fonts, for measuring one. The
-check's rule (`VerdictConfig.unsure_below`) is the confidence one chosen here.
+check's rule (`VerdictConfig.unsure_below`) is the confidence one chosen here. `lag` prints the
+errors by the frame of the written note they fall in.
 """
 
 from __future__ import annotations
@@ -104,6 +106,34 @@ def rules(args: argparse.Namespace) -> int:
     return 0
 
 
+def lag(args: argparse.Namespace) -> int:
+    """Errors by the frame of the written note they fall in: a tracker that follows the
+    previous note into the next one (a slow attack, a long release, the room) errs early."""
+    data = np.load(args.tracks, allow_pickle=False)
+    names = [str(n) for n in data["names"]]
+    last = 8
+    wrong, total = np.zeros(last + 1), np.zeros(last + 1)
+    for key in names:
+        written, steady = data[f"{key}|written"], data[f"{key}|steady"]
+        f0, voiced = data[f"{key}|full_f0"], data[f"{key}|full_voiced"]
+        n = min(len(written), len(f0))
+        written, steady, f0, voiced = written[:n], steady[:n], f0[:n], voiced[:n]
+        starts = np.flatnonzero(np.r_[True, np.diff(written) != 0])
+        frame = np.arange(n) - starts[np.searchsorted(starts, np.arange(n), side="right") - 1]
+        counted = steady & voiced & (written > 0)
+        ok = within_cents(f0, written, STEADY_TOLERANCE_CENTS)
+        bucket = np.minimum(frame, last)
+        np.add.at(total, bucket[counted], 1)
+        np.add.at(wrong, bucket[counted & ~ok], 1)
+    print("| frame of the note | steady voiced frames | tracked off the written note % |")
+    print("| --- | ---: | ---: |")
+    for k in range(last + 1):
+        if total[k]:
+            label = f"{k} and later" if k == last else str(k)
+            print(f"| {label} | {int(total[k])} | {100 * wrong[k] / total[k]:.1f} |")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -116,6 +146,9 @@ def main() -> int:
     p = sub.add_parser("rules")
     p.add_argument("tracks", type=Path)
     p.set_defaults(func=rules)
+    p = sub.add_parser("lag")
+    p.add_argument("tracks", type=Path)
+    p.set_defaults(func=lag)
     args = parser.parse_args()
     return args.func(args)
 

@@ -304,3 +304,15 @@ def test_a_note_before_a_rest_ends_with_the_bow_damping_it(plans):
                 np.testing.assert_allclose(t.stop_fraction[a:b], note.stop_fraction)
             assert b == len(damped) or t.bow_string[b] < 0 or pp.note_index[b] >= 0
     assert seen > 5
+
+
+def test_a_stroke_goes_the_way_its_first_note_asks_unless_two_would_go_one_way():
+    from dataclasses import replace
+
+    score = _notes((50, 1, "mf", -1), (52, 1, "mf", -1), (53, 1, "mf", -1), (None, 1, "", -1),
+                   (55, 1, "mf", -1), (57, 1, "mf", -1))
+    asks = {0: UP, 1: DOWN, 2: DOWN, 4: UP}  # note 2 asks the way note 1 went: ignored
+    score = Score(tuple(replace(n, bow=asks.get(i, 0)) for i, n in enumerate(score.notes)),
+                  tempo_bpm=score.tempo_bpm)
+    dirs = [s.direction for s in plan_performance(score, FPS).strokes]
+    assert dirs == [UP, DOWN, UP, UP, DOWN]

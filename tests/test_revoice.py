@@ -160,3 +160,36 @@ def test_strokes_follow_the_bow_cue_where_given() -> None:
     notes = transcribe(f0, voiced, level, FPS, bow_sign=sign)
     assert [(n.pitch, n.start, n.new_bow) for n in notes] == [
         (55, 0, True), (59, 20, False), (57, 40, True), (57, 55, True)]
+
+
+@pytest.mark.parametrize("voice", ["bowed", "helmholtz"])
+def test_the_down_bow_cue_is_the_voices_polarity(voice: str) -> None:
+    """The sign revoicing reads as a down-bow is the one the project's voices give it."""
+    from elgar_phys.audio.features import FeatureSpec, polarity_features
+    from elgar_phys.pipeline.revoice import DOWN_BOW_CUE
+    from elgar_phys.synth.etudes import etude_score
+    from elgar_phys.synth.plan import plan_performance
+    from elgar_phys.synth.sound import render_audio
+
+    plan = plan_performance(etude_score("slow_legato"), FPS)
+    audio = render_audio(plan.controls, sr=16000, voice=voice, seed=0)
+    n = len(plan.controls.f0_hz)
+    cue = polarity_features(audio, 16000, FeatureSpec(fps=FPS), n)[:, 0]
+    bow = np.sign(plan.controls.bow_speed[:n])
+    clear = (np.abs(cue) > 0.1) & (bow != 0)
+    assert clear.sum() > n // 2
+    assert np.mean(np.sign(cue[clear]) == DOWN_BOW_CUE * bow[clear]) > 0.95
+
+
+def test_revoiced_strokes_turn_with_the_cue() -> None:
+    from elgar_phys.audio.transcribe import TranscribedNote
+    from elgar_phys.pipeline.revoice import DOWN_BOW_CUE
+    from elgar_phys.synth.bowing import DOWN, UP
+    from elgar_phys.synth.plan import plan_performance
+
+    notes = [TranscribedNote(0, 30, 50, 0.6, True, -DOWN_BOW_CUE),
+             TranscribedNote(30, 60, 52, 0.6, True, DOWN_BOW_CUE),
+             TranscribedNote(60, 90, 53, 0.6, False, DOWN_BOW_CUE),
+             TranscribedNote(90, 120, 55, 0.6, True, -DOWN_BOW_CUE)]
+    score = score_of(notes, 130, FPS)
+    assert [s.direction for s in plan_performance(score, FPS).strokes] == [UP, DOWN, UP]

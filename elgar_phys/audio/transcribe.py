@@ -41,6 +41,7 @@ class TranscribedNote:
     pitch: int  # MIDI
     loudness: float  # 0..1
     new_bow: bool  # starts a stroke (after a rest, at an articulated onset, or a long slur)
+    cue_sign: int = 0  # the bow cue's sign over the note (+1 / -1); 0: no cue, or too faint
 
 
 def frame_level_db(samples: np.ndarray, sr: int, count: int, fps: float,
@@ -144,6 +145,7 @@ def transcribe(f0_hz: np.ndarray, voiced: np.ndarray, level_db: np.ndarray, fps:
                        or (s - stroke_start) / fps >= config.max_stroke_s)
             if new_bow:
                 stroke_start = s
+            cue_sign = 0 if sign is None else int(np.sign(sign[s:e].sum()))
             notes.append(TranscribedNote(int(s), int(e), pitch, float(np.mean(loud[s:e])),
-                                         new_bow))
+                                         new_bow, cue_sign))
     return notes

@@ -64,6 +64,22 @@ def _check_device(name: str) -> None:
                          "CUDA device(s)")
 
 
+def configure_threads(device: str) -> None:
+    """On the CPU, as many torch threads as there are idle cores, unless OMP_NUM_THREADS says
+    otherwise: the command line's choice, made once before the work starts."""
+    import os
+
+    if "OMP_NUM_THREADS" in os.environ or not device.startswith(("cpu", "auto")):
+        return
+    import torch
+
+    if device == "auto" and torch.cuda.is_available():
+        return
+    from elgar_phys.core.threads import threads_for_idle_cpus
+
+    torch.set_num_threads(threads_for_idle_cpus())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -74,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if isinstance(getattr(args, "device", None), str):
             _check_device(args.device)
+            configure_threads(args.device)
         return func(args)
     except (MotionError, UsageError) as err:
         print(f"elgar-phys: error: {one_line(str(err))}", file=sys.stderr)

@@ -19,6 +19,11 @@ import numpy as np
 from elgar_phys.audio.f0 import PitchConfig
 from elgar_phys.audio.transcribe import TranscribeConfig, TranscribedNote
 
+# The sign of the first polarity column (`audio.features.polarity_columns`) under a down-bow
+# in the project's voices: a cue of this sign over a transcribed stroke makes it a down-bow,
+# so the revoiced sound turns with the recording's polarity columns, which the model also hears.
+DOWN_BOW_CUE = -1
+
 
 @dataclass(frozen=True)
 class RevoiceConfig:
@@ -30,11 +35,17 @@ class RevoiceConfig:
     # note: the selection set played 71.5 % against 68.0 %, and the own voices' held-out
     # pieces keep their bowing (docs/unseen.md).
     bow_from_polarity: bool = True
+    # Each stroke goes the way the cue says (`DOWN_BOW_CUE`), so the revoiced bow turns as
+    # the polarity columns the model hears do; False: the bowing planner's alternation.
+    directions_from_polarity: bool = False
 
 
-def score_of(notes: list[TranscribedNote], num_frames: int, fps: float):
+def score_of(notes: list[TranscribedNote], num_frames: int, fps: float,
+             directions: bool = True):
     """A `synth.score.Score` at 60 bpm (a beat a second) of `notes`, rests between them and to
-    `num_frames`; notes that do not start a bow are slurred to the one before."""
+    `num_frames`; notes that do not start a bow are slurred to the one before. `directions`:
+    a stroke goes the way its first note's bow cue says."""
+    from elgar_phys.synth.bowing import DOWN, UP
     from elgar_phys.synth.score import Score, ScoreNote
 
     out, t, group = [], 0, -1
@@ -49,8 +60,11 @@ def score_of(notes: list[TranscribedNote], num_frames: int, fps: float):
             slur = group
         else:
             slur = -1
+        bow = 0
+        if directions and n.cue_sign and not follows:
+            bow = DOWN if n.cue_sign == DOWN_BOW_CUE else UP
         out.append(ScoreNote(n.pitch, n.start / fps, (n.stop - n.start) / fps, n.loudness,
-                             slur=slur))
+                             slur=slur, bow=bow))
         t = n.stop
     if num_frames > t or not out:
         out.append(ScoreNote(None, t / fps, max(num_frames - t, 1) / fps))
@@ -91,8 +105,9 @@ def revoiced_samples(path: str | Path, fps: float, sample_rate: int,
         scale = fps / track.fps
         notes = [TranscribedNote(int(round(n.start * scale)), max(int(round(n.stop * scale)),
                                  int(round(n.start * scale)) + 1), n.pitch, n.loudness,
-                                 n.new_bow) for n in notes]
-    plan = plan_performance(score_of(notes, frames, fps), fps=fps)
+                                 n.new_bow, n.cue_sign) for n in notes]
+    plan = plan_performance(score_of(notes, frames, fps, config.directions_from_polarity),
+                            fps=fps)
     audio = render_audio(plan.controls, sr=sample_rate, voice=config.voice, seed=config.seed)
     out = np.zeros(n_out, dtype=np.float32)
     out[:min(n_out, audio.size)] = audio[:n_out]

@@ -124,7 +124,10 @@ def _directions(score: Score, fingered: list[FingeredNote], groups: list[list[in
     out: list[int] = []
     bar = score.beats_per_bar
     for g, rest in zip(groups, after_rest, strict=True):
-        if rest:
+        asked = score.notes[fingered[g[0]].score_index].bow
+        if asked in (DOWN, UP) and (rest or asked == -out[-1]):
+            out.append(asked)
+        elif rest:
             start = score.notes[fingered[g[0]].score_index].start
             phase = start % bar
             on_bar = min(phase, bar - phase) < 1e-6

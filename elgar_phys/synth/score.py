@@ -53,6 +53,9 @@ class ScoreNote:
     dynamic: float = DYNAMICS["mf"]  # loudness 0..1 at the note's start
     dynamic_end: float | None = None  # loudness at its end (hairpins); None: as at the start
     slur: int = -1  # slur group; -1 = a bow of its own
+    # The stroke this note starts goes down (1) or up (-1); 0: the bowing planner chooses. A
+    # direction that would make two strokes in one direction without a rest between is ignored.
+    bow: int = 0
 
     @property
     def is_rest(self) -> bool:

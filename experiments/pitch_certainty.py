@@ -63,6 +63,12 @@ def track(args: argparse.Namespace) -> int:
     return 0
 
 
+def _near_a_change(f0: np.ndarray, frames: int) -> np.ndarray:
+    """Frames within `frames` of one where the track moves by more than the tolerance."""
+    moved = np.r_[False, ~within_cents(f0[1:], f0[:-1], STEADY_TOLERANCE_CENTS)]
+    return np.convolve(moved.astype(float), np.ones(2 * frames + 1), "same") > 0
+
+
 RULES = {
     "none": lambda d: np.zeros_like(d["full_voiced"]),
     "confidence < 0.7": lambda d: d["full_conf"] < 0.7,
@@ -72,6 +78,10 @@ RULES = {
     "disagree or confidence < 0.7": lambda d: ~within_cents(d["full_f0"], d["tiny_f0"],
                                                             STEADY_TOLERANCE_CENTS)
     | (d["full_conf"] < 0.7),
+    "confidence < 0.7 or within 1 frame of a pitch change": lambda d: (d["full_conf"] < 0.7)
+    | _near_a_change(d["full_f0"], 1),
+    "confidence < 0.7 or within 2 frames of a pitch change": lambda d: (d["full_conf"] < 0.7)
+    | _near_a_change(d["full_f0"], 2),
 }
 
 
@@ -106,6 +116,9 @@ def rules(args: argparse.Namespace) -> int:
     return 0
 
 
+HARMONIC_RATIOS = (2.0, 3.0, 4.0, 0.5)
+
+
 def lag(args: argparse.Namespace) -> int:
     """Errors by the frame of the written note they fall in: a tracker that follows the
     previous note into the next one (a slow attack, a long release, the room) errs early."""
@@ -113,6 +126,7 @@ def lag(args: argparse.Namespace) -> int:
     names = [str(n) for n in data["names"]]
     last = 8
     wrong, total = np.zeros(last + 1), np.zeros(last + 1)
+    jumps = 0
     for key in names:
         written, steady = data[f"{key}|written"], data[f"{key}|steady"]
         f0, voiced = data[f"{key}|full_f0"], data[f"{key}|full_voiced"]
@@ -125,12 +139,17 @@ def lag(args: argparse.Namespace) -> int:
         bucket = np.minimum(frame, last)
         np.add.at(total, bucket[counted], 1)
         np.add.at(wrong, bucket[counted & ~ok], 1)
+        for ratio in HARMONIC_RATIOS:
+            jumps += int((counted & within_cents(f0, written * ratio,
+                                                 STEADY_TOLERANCE_CENTS)).sum())
     print("| frame of the note | steady voiced frames | tracked off the written note % |")
     print("| --- | ---: | ---: |")
     for k in range(last + 1):
         if total[k]:
             label = f"{k} and later" if k == last else str(k)
             print(f"| {label} | {int(total[k])} | {100 * wrong[k] / total[k]:.1f} |")
+    print(f"{int(wrong.sum())} of {int(total.sum())} frames off the written note; {jumps} of "
+          "them an octave, a twelfth or two octaves up, or an octave down")
     return 0
 
 

@@ -193,3 +193,35 @@ def test_revoiced_strokes_turn_with_the_cue() -> None:
              TranscribedNote(90, 120, 55, 0.6, True, -DOWN_BOW_CUE)]
     score = score_of(notes, 130, FPS)
     assert [s.direction for s in plan_performance(score, FPS).strokes] == [UP, DOWN, UP]
+
+
+@pytest.mark.parametrize("voice", ["bowed", "helmholtz"])
+def test_the_loudness_curve_is_the_voices(voice: str) -> None:
+    """Revoiced notes keep the recorded level contour: the transcriber's dB per decade of
+    loudness is the one the project's voices sound."""
+    from elgar_phys.synth.sound import SoundControls, render_audio
+
+    levels = []
+    for loudness in (0.2, 1.0):
+        n = 60
+        controls = SoundControls(fps=FPS, f0_hz=np.full(n, 147.0), string=np.full(n, 2),
+                                 loudness=np.full(n, loudness), bow_speed=np.full(n, 0.3),
+                                 note_on=np.r_[True, np.zeros(n - 1, dtype=bool)])
+        audio = render_audio(controls, sr=16000, voice=voice, seed=0)
+        levels.append(10 * np.log10(np.mean(audio[8000:24000] ** 2)))
+    per_decade = (levels[1] - levels[0]) / np.log10(1.0 / 0.2)
+    assert per_decade == pytest.approx(TranscribeConfig().db_per_decade, abs=3.0)
+
+
+def test_loudness_follows_the_level_around_the_median() -> None:
+    f0, voiced, level = _track([(30, 55), (30, 57), (30, 59)], vibrato_cents=0.0)
+    level = level + np.repeat([-10.0, 0.0, -5.0], 30)  # each note's onset dip kept
+    notes = transcribe(f0, voiced, level, FPS)
+    assert [n.pitch for n in notes] == [55, 57, 59]
+    loud = [n.loudness for n in notes]
+    # The median frame is in the last note; each note's dipped first frame counts too.
+    assert loud[2] == pytest.approx(0.55 * (29 + 10 ** (-12 / 30.6)) / 30)
+    assert loud[1] == pytest.approx(loud[2] * 10 ** (5 / 30.6))
+    assert loud[0] == pytest.approx(loud[2] * 10 ** (-5 / 30.6))
+    peak = transcribe(f0, voiced, level, FPS, TranscribeConfig(loudness_from="peak"))
+    assert peak[0].loudness < peak[2].loudness < peak[1].loudness < 1.0

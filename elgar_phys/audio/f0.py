@@ -40,7 +40,7 @@ CREPE_WINDOW = 1024  # CREPE's analysis window, samples at 16 kHz.
 CREPE_BINS = 360
 CREPE_CENTS_PER_BIN = 20.0
 CREPE_CENTS_OFFSET = 1997.3794084376191  # cents of bin 0 relative to 10 Hz (CREPE's grid).
-CACHE_VERSION = 1  # bump when the estimator changes so stale cached tracks are not reused.
+CACHE_VERSION = 2  # bump when the estimator changes so stale cached tracks are not reused.
 
 
 # ---------------------------------------------------------------------------------------------
@@ -67,6 +67,9 @@ class PitchConfig:
     # 512 on a GPU.
     batch_size: int | None = None
     device: str = "cpu"
+    # Low notes read at their second or third partial are moved down to the note
+    # (`elgar_phys.audio.subharmonic`); CREPE only.
+    subharmonic_check: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in ("crepe", "pyin", "auto"):
@@ -242,6 +245,10 @@ def _crepe_f0(samples: np.ndarray, count: int, config: PitchConfig):
     conf = acts[np.arange(count), path].astype(np.float64)
     centres = np.round(np.arange(count) * PITCH_SR / config.fps).astype(np.int64)
     gate = frame_rms_db(samples, centres, CREPE_WINDOW) >= config.silence_db
+    if config.subharmonic_check:
+        from elgar_phys.audio.subharmonic import correct_subharmonics
+
+        f0 = correct_subharmonics(samples, PITCH_SR, centres, f0, gate)
     return f0, conf, gate
 
 

@@ -25,7 +25,14 @@ class TranscribeConfig:
     smooth_frames: int = 5  # median over the semitone track (vibrato, tracker jitter)
     onset_db: float = 6.0  # a rise of the level this big out of a dip starts a new stroke
     onset_window: int = 4  # ... the dip within this many frames before the rise
-    level_range_db: float = 40.0  # loudness 0.15 .. 1 spans this far under the loudest frame
+    # Loudness from level: "median" keeps the recording's level contour, the median played
+    # frame at `median_loudness` and `db_per_decade` dB of level per decade of loudness (the
+    # project's voices' own curve, so a revoiced note is as far above or below the median as
+    # the recorded one); "peak": loudness 0.15 .. 1 over `level_range_db` under the loudest.
+    loudness_from: str = "median"
+    median_loudness: float = 0.55  # mf
+    db_per_decade: float = 30.6
+    level_range_db: float = 40.0
     max_stroke_s: float = 3.5  # a slur is broken into new strokes after this long
     # True: a pitch change without an onset keeps the bow (a slur). Onsets are faint in a
     # reverberant room, so most slurs read this way are détaché: by default every note is a
@@ -90,6 +97,21 @@ def _onsets(level_db: np.ndarray, config: TranscribeConfig) -> np.ndarray:
     return out
 
 
+def _loudness(level_db: np.ndarray, played: np.ndarray, config: TranscribeConfig
+              ) -> np.ndarray:
+    """(T,) loudness 0.15 .. 1 from the level (dBFS) of each frame."""
+    if config.loudness_from == "peak":
+        peak = float(np.max(level_db[played]))
+        loud = 0.15 + 0.85 * (1.0 + (level_db - peak) / config.level_range_db)
+    elif config.loudness_from == "median":
+        median = float(np.median(level_db[played]))
+        loud = config.median_loudness * 10.0 ** ((level_db - median) / config.db_per_decade)
+    else:
+        raise ValueError("TranscribeConfig.loudness_from must be median or peak, not "
+                         f"{config.loudness_from!r}")
+    return np.clip(loud, 0.15, 1.0)
+
+
 def transcribe(f0_hz: np.ndarray, voiced: np.ndarray, level_db: np.ndarray, fps: float,
                config: TranscribeConfig = TranscribeConfig(),
                bow_sign: np.ndarray | None = None) -> list[TranscribedNote]:
@@ -107,8 +129,7 @@ def transcribe(f0_hz: np.ndarray, voiced: np.ndarray, level_db: np.ndarray, fps:
     # Bridged frames take the pitch of their neighbours.
     semis = np.interp(frames, frames[known], semis[known]) if known.any() else semis
     onset = _onsets(level_db, config)
-    peak = float(np.max(level_db[played]))
-    loud = np.clip(0.15 + 0.85 * (1.0 + (level_db - peak) / config.level_range_db), 0.15, 1.0)
+    loud = _loudness(level_db, played, config)
     sign = None
     if bow_sign is not None:  # no sign where the cue is too faint to tell (a sine has none)
         cue = median_filter(np.asarray(bow_sign, dtype=np.float64), size=config.smooth_frames,

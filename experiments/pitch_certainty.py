@@ -9,7 +9,8 @@ against the written notes of the études.
 
 `track` renders every étude in each soundfont through its drawn recording chain (as
 benchmarks/bench_unseen.py does) and stores the written f0, the steady frames, and CREPE full's
-and tiny's f0, voicing and confidence. `rules` prints, per rule, the share of the voiced steady
+and tiny's f0, voicing and confidence (full's also without the low notes' subharmonic check,
+from the same pass of the network). `rules` prints, per rule, the share of the voiced steady
 frames it calls unsure and how often the remaining ("sure") frames are within 50 cents of the
 written note, overall and in the worst piece. With --selection the training fonts play (the set
 on which a rule may be chosen); without it the evaluation-only fonts, for measuring one. The
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +38,13 @@ from elgar_phys.evaluation.unseen import (
 
 
 def track(args: argparse.Namespace) -> int:
-    from elgar_phys.audio.f0 import PitchConfig, estimate_f0
+    from elgar_phys.audio.decode import PITCH_SR, resample
+    from elgar_phys.audio.f0 import (
+        PitchConfig,
+        crepe_activations,
+        n_frames,
+        track_from_activations,
+    )
     from elgar_phys.synth.etudes import etude_names
     from elgar_phys.synth.phrases import steady_frames
 
@@ -52,11 +60,20 @@ def track(args: argparse.Namespace) -> int:
             names.append(key)
             out[f"{key}|written"] = piece.plan.controls.f0_hz.astype(np.float32)
             out[f"{key}|steady"] = steady_frames(piece.plan.controls)
+            audio = resample(np.asarray(piece.audio, dtype=np.float32), piece.sample_rate,
+                             PITCH_SR)
+            count = n_frames(len(piece.audio), piece.sample_rate, config.fps)
             for model in ("full", "tiny"):
-                t = estimate_f0(piece.audio, piece.sample_rate, PitchConfig(model=model))
+                pitch = PitchConfig(model=model, fps=config.fps)
+                acts = crepe_activations(audio, count, pitch)
+                t = track_from_activations(acts, audio, pitch)
                 out[f"{key}|{model}_f0"] = t.f0_hz
                 out[f"{key}|{model}_conf"] = t.confidence
                 out[f"{key}|{model}_voiced"] = t.voiced
+                if model == "full":  # the same pass without the low notes' check
+                    plain = replace(pitch, subharmonic_check=False)
+                    out[f"{key}|full_unchecked_f0"] = track_from_activations(acts, audio,
+                                                                             plain).f0_hz
             print(f"  {key}", flush=True)
     out["names"] = np.array(names)
     np.savez_compressed(args.out, **out)
@@ -91,12 +108,17 @@ def rules(args: argparse.Namespace) -> int:
     print("| rule | unsure % of voiced steady frames | sure frames right % | worst piece % "
           "| pieces under 97 % |")
     print("| --- | ---: | ---: | ---: | ---: |")
-    for rule, flag in RULES.items():
+    rows = [(rule, flag, "full_f0") for rule, flag in RULES.items()]
+    if f"{names[0]}|full_unchecked_f0" in data:  # tracks stored before the check lack it
+        rows.insert(1, ("none, without the low notes' check", RULES["none"],
+                        "full_unchecked_f0"))
+    for rule, flag, f0_key in rows:
         right = total = unsure = voiced_all = 0
         worst, under = 1.0, 0
         for key in names:
-            d = {k: data[f"{key}|{k}"] for k in ("written", "steady", "full_f0", "full_conf",
+            d = {k: data[f"{key}|{k}"] for k in ("written", "steady", "full_conf",
                                                   "full_voiced", "tiny_f0")}
+            d["full_f0"] = data[f"{key}|{f0_key}"]
             n = min(len(d["written"]), len(d["full_f0"]))
             d = {k: v[:n] for k, v in d.items()}
             voiced = d["steady"] & d["full_voiced"]

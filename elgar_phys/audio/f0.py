@@ -135,12 +135,11 @@ def estimate_f0(samples: np.ndarray, sr: int, config: PitchConfig | None = None)
     count = n_frames(samples.size, sr, config.fps)
     method = resolve_method(config)
     if method == "crepe":
-        f0, conf, gate = _crepe_f0(resample(samples, sr, PITCH_SR), count, config)
-        label = f"crepe-{config.model}"
-    else:
-        f0, conf, gate = _pyin_f0(samples, sr, count, config)
-        label = "pyin"
-    return _finish_track(f0, conf, gate, config, label)
+        at_pitch_rate = resample(samples, sr, PITCH_SR)
+        return track_from_activations(crepe_activations(at_pitch_rate, count, config),
+                                      at_pitch_rate, config)
+    f0, conf, gate = _pyin_f0(samples, sr, count, config)
+    return _finish_track(f0, conf, gate, config, "pyin")
 
 
 def _finish_track(f0: np.ndarray, conf: np.ndarray, gate: np.ndarray, config: PitchConfig,
@@ -232,8 +231,16 @@ def crepe_activations(samples: np.ndarray, count: int, config: PitchConfig) -> n
     return out
 
 
-def _crepe_f0(samples: np.ndarray, count: int, config: PitchConfig):
-    acts = crepe_activations(samples, count, config)
+def track_from_activations(acts: np.ndarray, samples: np.ndarray, config: PitchConfig
+                           ) -> PitchTrack:
+    """The track `estimate_f0` makes from CREPE's (T, 360) activations of `samples` (16 kHz),
+    so that one pass of the network serves several decodings."""
+    f0, conf, gate = _decode_crepe(np.array(acts, dtype=np.float32), samples, config)
+    return _finish_track(f0, conf, gate, config, f"crepe-{config.model}")
+
+
+def _decode_crepe(acts: np.ndarray, samples: np.ndarray, config: PitchConfig):
+    count = len(acts)
     bin_cents = CREPE_CENTS_OFFSET + CREPE_CENTS_PER_BIN * np.arange(CREPE_BINS)
     bin_hz = 10.0 * 2.0 ** (bin_cents / 1200.0)
     acts[:, (bin_hz < config.fmin) | (bin_hz > config.fmax)] = 0.0

@@ -6,6 +6,7 @@ against the written notes of the études.
         [--etudes NAME ...] [--voices sf:NAME ...]
     .venv/bin/python experiments/pitch_certainty.py rules tracks.npz
     .venv/bin/python experiments/pitch_certainty.py lag tracks.npz
+    .venv/bin/python experiments/pitch_certainty.py pieces tracks.npz
 
 `track` renders every étude in each soundfont through its drawn recording chain (as
 benchmarks/bench_unseen.py does) and stores the written f0, the steady frames, and CREPE full's
@@ -15,7 +16,8 @@ frames it calls unsure and how often the remaining ("sure") frames are within 50
 written note, overall and in the worst piece. With --selection the training fonts play (the set
 on which a rule may be chosen); without it the evaluation-only fonts, for measuring one. The
 check's rule (`VerdictConfig.unsure_below`) is the confidence one chosen here. `lag` prints the
-errors by the frame of the written note they fall in.
+errors by the frame of the written note they fall in, `pieces` each piece's share right with and
+without the low notes' check.
 """
 
 from __future__ import annotations
@@ -138,6 +140,27 @@ def rules(args: argparse.Namespace) -> int:
     return 0
 
 
+def pieces(args: argparse.Namespace) -> int:
+    """Per piece, the share of voiced steady frames within 50 cents of the written note, with
+    and without the low notes' check."""
+    data = np.load(args.tracks, allow_pickle=False)
+    print("| piece | font | with the check % | without % |")
+    print("| --- | --- | ---: | ---: |")
+    for key in (str(n) for n in data["names"]):
+        written, steady = data[f"{key}|written"], data[f"{key}|steady"]
+        voiced = data[f"{key}|full_voiced"]
+        shares = []
+        for f0_key in ("full_f0", "full_unchecked_f0"):
+            f0 = data[f"{key}|{f0_key}"]
+            n = min(len(written), len(f0))
+            counted = steady[:n] & voiced[:n]
+            ok = within_cents(f0[:n], written[:n], STEADY_TOLERANCE_CENTS)
+            shares.append(100 * ok[counted].mean() if counted.any() else float("nan"))
+        etude, voice = key.split("|")
+        print(f"| {etude} | {voice} | {shares[0]:.1f} | {shares[1]:.1f} |")
+    return 0
+
+
 HARMONIC_RATIOS = (2.0, 3.0, 4.0, 0.5)
 
 
@@ -187,6 +210,9 @@ def main() -> int:
     p = sub.add_parser("rules")
     p.add_argument("tracks", type=Path)
     p.set_defaults(func=rules)
+    p = sub.add_parser("pieces")
+    p.add_argument("tracks", type=Path)
+    p.set_defaults(func=pieces)
     p = sub.add_parser("lag")
     p.add_argument("tracks", type=Path)
     p.set_defaults(func=lag)

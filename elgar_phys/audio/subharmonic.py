@@ -27,7 +27,7 @@ class SubharmonicConfig:
     partials: int = 10  # of the candidate fundamental, below `top_hz`
     top_hz: float = 3000.0
     # Median prominence (dB) of the candidate's own partials over the spectrum half-way to
-    # their neighbours: the lowest at which no figure of the selection set moved (docs/check.md).
+    # their neighbours: no piece of the selection set moves at it, lower ones did (docs/check.md).
     prominence_db: float = 18.0
     smooth_frames: int = 5  # a decision holds for the median of its neighbours
 

@@ -191,8 +191,10 @@ def test_revoiced_strokes_turn_with_the_cue() -> None:
              TranscribedNote(30, 60, 52, 0.6, True, DOWN_BOW_CUE),
              TranscribedNote(60, 90, 53, 0.6, False, DOWN_BOW_CUE),
              TranscribedNote(90, 120, 55, 0.6, True, -DOWN_BOW_CUE)]
-    score = score_of(notes, 130, FPS)
+    score = score_of(notes, 130, FPS, directions=True)
     assert [s.direction for s in plan_performance(score, FPS).strokes] == [UP, DOWN, UP]
+    planned = plan_performance(score_of(notes, 130, FPS), FPS).strokes
+    assert len(planned) == 3 and planned[0].direction == DOWN  # the planner's own choice
 
 
 @pytest.mark.parametrize("voice", ["bowed", "helmholtz"])

@@ -36,12 +36,13 @@ class RevoiceConfig:
     # pieces keep their bowing (docs/unseen.md).
     bow_from_polarity: bool = True
     # Each stroke goes the way the cue says (`DOWN_BOW_CUE`), so the revoiced bow turns as
-    # the polarity columns the model hears do; False: the bowing planner's alternation.
+    # the polarity columns the model hears do; False: the bowing planner's alternation. It
+    # measured neutral on the selection set, so it is off (docs/unseen.md).
     directions_from_polarity: bool = False
 
 
 def score_of(notes: list[TranscribedNote], num_frames: int, fps: float,
-             directions: bool = True):
+             directions: bool = False):
     """A `synth.score.Score` at 60 bpm (a beat a second) of `notes`, rests between them and to
     `num_frames`; notes that do not start a bow are slurred to the one before. `directions`:
     a stroke goes the way its first note's bow cue says."""

@@ -82,16 +82,24 @@ def correct_subharmonics(samples: np.ndarray, sample_rate: int, centres: np.ndar
                          config: SubharmonicConfig = SubharmonicConfig()) -> np.ndarray:
     """f0 with each voiced frame read at a partial of a low note moved down to the note."""
     f0 = np.asarray(f0_hz, dtype=np.float64)
+    divisors = sorted(config.divisors)
+    candidates = {d: voiced & (f0 / d >= config.lowest_hz) & (f0 / d <= config.highest_hz)
+                  for d in divisors}
+    looked_at = np.logical_or.reduce(list(candidates.values()))
+    if not looked_at.any():
+        return f0.copy()
+    # One spectrum per frame however many divisors look at it; row_of maps frames to rows.
+    spectra = _spectra_db(samples, centres[looked_at], config)
+    row_of = np.cumsum(looked_at) - 1
     out = f0.copy()
-    for divisor in sorted(config.divisors):
-        low = f0 / divisor
-        candidate = voiced & (low >= config.lowest_hz) & (low <= config.highest_hz)
+    for divisor in divisors:
+        candidate = candidates[divisor]
         if not candidate.any():
             continue
-        spectra = _spectra_db(samples, centres[candidate], config)
+        low = f0 / divisor
         evidence = np.full(len(f0), -np.inf)
-        evidence[candidate] = partial_prominence(spectra, low[candidate], divisor, sample_rate,
-                                                 config)
+        evidence[candidate] = partial_prominence(spectra[row_of[candidate]], low[candidate],
+                                                 divisor, sample_rate, config)
         found = (evidence >= config.prominence_db).astype(np.int8)
         if config.smooth_frames > 1:
             found = median_filter(found, size=config.smooth_frames, mode="nearest")

@@ -157,16 +157,15 @@ def transcribe(f0_hz: np.ndarray, voiced: np.ndarray, level_db: np.ndarray, fps:
         for i, s in enumerate(starts):
             e = starts[i + 1] if i + 1 < len(starts) else b
             pitch = _fold(int(np.round(np.median(smooth[s - a:e - a]))))
+            cue_sign = 0 if sign is None else int(np.sign(sign[s:e].sum()))
             if sign is None:
                 keeps = config.slur_pitch_changes
-            else:  # the stroke goes on while the cue's sign holds
-                keeps = i > 0 and np.sign(sign[s:e].sum()) == np.sign(
-                    sign[starts[i - 1]:s].sum())
+            else:  # the stroke goes on while the cue's sign holds (notes[-1]: this run's)
+                keeps = i > 0 and cue_sign == notes[-1].cue_sign
             new_bow = (i == 0 or bool(onset[s]) or not keeps
                        or (s - stroke_start) / fps >= config.max_stroke_s)
             if new_bow:
                 stroke_start = s
-            cue_sign = 0 if sign is None else int(np.sign(sign[s:e].sum()))
             notes.append(TranscribedNote(int(s), int(e), pitch, float(np.mean(loud[s:e])),
                                          new_bow, cue_sign))
     return notes

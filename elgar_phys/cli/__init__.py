@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 from collections.abc import Callable
@@ -67,8 +68,6 @@ def _check_device(name: str) -> None:
 def configure_threads(device: str) -> None:
     """On the CPU, as many torch threads as there are idle cores, unless OMP_NUM_THREADS says
     otherwise: the command line's choice, made once before the work starts."""
-    import os
-
     if "OMP_NUM_THREADS" in os.environ or not device.startswith(("cpu", "auto")):
         return
     import torch

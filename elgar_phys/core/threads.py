@@ -61,6 +61,8 @@ def threads_for_idle_cpus(interval_s: float = 0.05) -> int:
     so a busy core costs more than its share unless the pool leaves it out."""
     usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
         os.cpu_count() or 1)
+    if usable == 1:  # nothing to choose: no need to wait for a count
+        return 1
     idle = idle_cpus(interval_s)
     if idle is None:
         return usable

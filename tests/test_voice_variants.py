@@ -89,13 +89,30 @@ def test_draws_follow_the_generator_and_the_global_batch():
     assert torch.allclose(half, a[1::2])
 
 
+def test_a_share_of_the_windows_keeps_its_features():
+    x = _features(batch=64)
+    mean = torch.zeros(SPEC.dim)
+    cfg = AugmentConfig(gain_db=6.0, timbre_dropout=0.5, share=0.25)
+    y = augment_features(x, SPEC, mean, cfg, _gen(4))
+    untouched = torch.tensor([torch.equal(a, b) for a, b in zip(x, y, strict=True)])
+    assert 0.55 < float(untouched.float().mean()) < 0.95  # about three quarters kept
+    # The windows it does augment get the draws of the full share (they come first).
+    full = augment_features(x, SPEC, mean, replace(cfg, share=1.0), _gen(4))
+    assert torch.equal(y[~untouched], full[~untouched])
+    assert not AugmentConfig(gain_db=6.0, share=0.0).active
+
+
 def test_augment_config_refuses_bad_values():
     with pytest.raises(ValueError, match="timbre_dropout"):
         AugmentConfig(timbre_dropout=1.5)
     with pytest.raises(ValueError, match="gain_db"):
         AugmentConfig(gain_db=float("nan"))
+    with pytest.raises(ValueError, match="share"):
+        AugmentConfig(share=1.2)
     with pytest.raises(UsageError, match="timbre_dropout"):
         TrainConfig(aug_timbre_dropout=-0.1)
+    with pytest.raises(UsageError, match="own_voice_repeats"):
+        TrainConfig(own_voice_repeats=0)
 
 
 def _variant_set(tmp_path, voices=("sf:timgm6mb",)):
@@ -136,6 +153,9 @@ def test_merged_variants_give_each_window_once_per_voice(tmp_path):
         assert torch.equal(a["motion"], b["motion"]) and torch.equal(a["features"], p["features"])
         assert not torch.equal(a["features"], b["features"])
         assert abs(float(b["features"].mean()) - 5.0) < 0.5  # the variant's own rows
+    twice = WindowDataset(data, "train", window=30, hop=15, variants=True, own_repeats=2)
+    voices = [v for _, _, v in twice.index]
+    assert voices.count(0) == 2 * len(plain) and voices.count(1) == len(plain)
 
 
 def test_merge_refuses_a_variant_of_another_length(tmp_path):

@@ -89,6 +89,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--voice-variants", action="store_true",
                         help="train on every voice the set holds of each performance")
+    parser.add_argument("--own-voice-repeats", type=int, default=1, metavar="N",
+                        help="with --voice-variants: each window's own voice N times per "
+                             "variant voice (default 1)")
+    parser.add_argument("--aug-share", type=float, default=1.0,
+                        help="share of the windows augmented at all (default 1)")
     for name, help_text in (
             ("aug_timbre_dropout", "probability of blanking a window's mel/chroma/polarity"),
             ("aug_gain_db", "level offset range of the log-mel, dB"),

@@ -8,6 +8,7 @@ drawn from the step's generator (so a resumed run draws the same):
 - a level offset and a spectral tilt across the mel bands, and a few broad EQ bumps: another
   microphone, distance and instrument body;
 - a raised noise floor (the mel power floored at a random level): a noisier room;
+- all of it on a `share` of the windows only, the rest heard as they are;
 - with probability `timbre_dropout`, the timbre-bound columns (mel, chroma, polarity) replaced
   by their training mean, i.e. zero after normalisation: the window must be played from the
   pitch, onset and string columns alone.
@@ -40,9 +41,12 @@ class AugmentConfig(ConfigDict):
     eq_bands: int = 3
     noise_floor_prob: float = 0.0  # probability of a raised noise floor
     noise_floor_db: float = 30.0  # floor up to this far below the window's loudest band
+    # Share of windows augmented at all; the rest keep their features, so a voice the model
+    # plays well is still heard as it is.
+    share: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("timbre_dropout", "noise_floor_prob"):
+        for name in ("timbre_dropout", "noise_floor_prob", "share"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"AugmentConfig.{name} must lie in [0, 1]")
         for name in ("gain_db", "tilt_db", "eq_db", "noise_floor_db"):
@@ -54,8 +58,8 @@ class AugmentConfig(ConfigDict):
 
     @property
     def active(self) -> bool:
-        return any((self.timbre_dropout, self.gain_db, self.tilt_db, self.eq_db,
-                    self.noise_floor_prob))
+        return self.share > 0.0 and any((self.timbre_dropout, self.gain_db, self.tilt_db,
+                                         self.eq_db, self.noise_floor_prob))
 
 
 def _uniform(n: int, half_width: float, g: torch.Generator, device) -> torch.Tensor:
@@ -87,10 +91,13 @@ def augment_features(features: torch.Tensor, spec: FeatureSpec, mean: torch.Tens
     floor_on = torch.rand(batch, generator=g, device=dev) < config.noise_floor_prob
     floor_below = torch.rand(batch, generator=g, device=dev) * config.noise_floor_db
     drop = torch.rand(batch, generator=g, device=dev) < config.timbre_dropout
+    # The full share draws nothing, so runs made before the share existed keep their stream.
+    kept = (torch.rand(batch, generator=g, device=dev) >= config.share if config.share < 1.0
+            else torch.zeros(batch, dtype=torch.bool, device=dev))
     if rows is not None:
-        gain, tilt, eq_centre, eq_gain, eq_width, floor_on, floor_below, drop = (
+        gain, tilt, eq_centre, eq_gain, eq_width, floor_on, floor_below, drop, kept = (
             a[rows] for a in (gain, tilt, eq_centre, eq_gain, eq_width, floor_on, floor_below,
-                              drop))
+                              drop, kept))
 
     shape_db = gain[:, None] + tilt[:, None] * band[None]
     if config.eq_bands:
@@ -108,4 +115,4 @@ def augment_features(features: torch.Tensor, spec: FeatureSpec, mean: torch.Tens
         if name in cols:
             sl = cols[name]
             x[..., sl] = torch.where(drop[:, None, None], mean[sl].to(x.dtype), x[..., sl])
-    return x
+    return torch.where(kept[:, None, None], features, x)

@@ -59,7 +59,7 @@ RESUME_INVARIANTS = ("config", "batch_size", "seed", "ablation", "w_hand", "w_bo
                      "hop", "lr", "betas", "weight_decay", "warmup_steps", "min_lr_ratio",
                      "ema_decay", "grad_clip", "dropout", "init_stats", "voice_variants",
                      "aug_timbre_dropout", "aug_gain_db", "aug_tilt_db", "aug_eq_db",
-                     "aug_noise_floor_prob")
+                     "aug_noise_floor_prob", "aug_share", "own_voice_repeats")
 
 
 @dataclass
@@ -112,21 +112,24 @@ class TrainConfig(ConfigDict):
     # the compile; the same arithmetic to rounding, so a run may resume with it on or off.
     compile: bool = False
     # Train on every voice a set holds of each performance (its manifest's "variants"), not
-    # only the one its features/ folder holds: each window appears once per voice.
+    # only the one its features/ folder holds: each window appears once per voice, and its own
+    # voice `own_voice_repeats` times, so the voices the set was built with keep their weight.
     voice_variants: bool = False
+    own_voice_repeats: int = 1
     # Feature augmentation (elgar_phys.model.augment.AugmentConfig), per window.
     aug_timbre_dropout: float = 0.0
     aug_gain_db: float = 0.0
     aug_tilt_db: float = 0.0
     aug_eq_db: float = 0.0
     aug_noise_floor_prob: float = 0.0
+    aug_share: float = 1.0  # share of the windows augmented at all
 
     def __post_init__(self) -> None:
         self.betas = tuple(float(b) for b in self.betas)  # type: ignore[assignment]
         if self.ablation not in ABLATIONS:
             raise UsageError(f"TrainConfig.ablation must be one of {', '.join(ABLATIONS)}")
         for name in ("batch_size", "steps", "checkpoint_every", "val_every", "log_every",
-                     "window", "hop"):
+                     "window", "hop", "own_voice_repeats"):
             if getattr(self, name) < 1:
                 raise UsageError(f"TrainConfig.{name} must be at least 1")
         if not 0.0 <= self.ema_decay < 1.0:
@@ -142,7 +145,8 @@ class TrainConfig(ConfigDict):
 
         return AugmentConfig(timbre_dropout=self.aug_timbre_dropout, gain_db=self.aug_gain_db,
                              tilt_db=self.aug_tilt_db, eq_db=self.aug_eq_db,
-                             noise_floor_prob=self.aug_noise_floor_prob)
+                             noise_floor_prob=self.aug_noise_floor_prob,
+                             share=self.aug_share)
 
 
 def loss_weights_for(config: TrainConfig):
@@ -367,7 +371,8 @@ def build(config: TrainConfig, dist_info: Distributed) -> Setup:
                          f"spec {spec.dim}")
     check_training_voices(manifest, root)
     train_set = WindowDataset(root, "train", window=config.window, hop=config.hop,
-                              variants=config.voice_variants)
+                              variants=config.voice_variants,
+                              own_repeats=config.own_voice_repeats)
     if len(train_set) < config.batch_size:
         raise UsageError(f"{root}: {len(train_set)} training windows, fewer than one batch "
                          f"of {config.batch_size}")

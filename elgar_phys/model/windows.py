@@ -129,14 +129,15 @@ def load_clip(root: Path, name: str, variants: list[dict] | None = None) -> Clip
 
 class WindowDataset(torch.utils.data.Dataset):
     """Windows of one split of a dataset folder; see the module docstring. With `variants`,
-    each window appears once per voice of its clip (its own features and each variant's)."""
+    each window appears once per variant voice of its clip and `own_repeats` times with its
+    own features."""
 
     def __init__(self, root: str | Path, split: str = "train", window: int = 150, hop: int = 30,
-                 variants: bool = False):
+                 variants: bool = False, own_repeats: int = 1):
         if split not in ("train", "val", "test"):
             raise DatasetError(f"split must be train, val or test, not {split!r}")
-        if window < 1 or hop < 1:
-            raise DatasetError("window and hop must be >= 1")
+        if window < 1 or hop < 1 or own_repeats < 1:
+            raise DatasetError("window, hop and own_repeats must be >= 1")
         self.root, self.split, self.window, self.hop = Path(root), split, window, hop
         self.manifest = load_manifest(self.root)
         entries = [c for c in self.manifest["clips"] if c["split"] == split]
@@ -144,7 +145,7 @@ class WindowDataset(torch.utils.data.Dataset):
         self.clips = [load_clip(self.root, c["name"], c.get("variants") if variants else None)
                       for c in entries]
         self.index = [(c, int(s), v) for c, clip in enumerate(self.clips)
-                      for v in range(1 + len(clip.variant_features))
+                      for v in [0] * own_repeats + list(range(1, 1 + len(clip.variant_features)))
                       for s in window_starts(clip.num_frames, window, hop)]
 
     @property

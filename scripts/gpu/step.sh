@@ -9,7 +9,8 @@
 # performer's finger hover; 13 for the sets of stages 1-3), W_HAND (the HICL weight; an ABL entry
 # LOSSES:W, e.g. "hicl_bicl:4 hicl_bicl:8", gives one run its own, in runs/LOSSES_wW;
 # LOSSES:W:WB also sets the BICL weight, in runs/LOSSES_wW_bWB; LOSSES:W:WB:MODE trains on the
-# set's voice variants (MODE var), with feature augmentation (aug) or both (varaug), in
+# set's voice variants (MODE var), with feature augmentation (aug) or both (varaug), or the
+# variants beside each window's own voice heard twice, half the windows augmented (mix), in
 # runs/..._MODE; LOSSES:W:WB:MODE:PEN adds the penetration losses of x̂0 at weight PEN, in
 # runs/..._pPEN), COMPILE=1 (train --compile), VARIANTS=FOLDER (voice variants rendered for
 # this seed by experiments/render_voice_variants.py, merged into the set once it is built).
@@ -27,6 +28,7 @@ AUG_ARGS="--aug-timbre-dropout 0.3 --aug-gain-db 12 --aug-tilt-db 12 --aug-eq-db
 mode_args() {  # MODE -> the training flags it stands for
   case "$1" in
     var) echo --voice-variants ;; aug) echo $AUG_ARGS ;; varaug) echo --voice-variants $AUG_ARGS ;;
+    mix) echo --voice-variants --own-voice-repeats 2 $AUG_ARGS --aug-share 0.5 ;;
     plain|"") ;;
   esac
 }

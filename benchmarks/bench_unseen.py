@@ -49,6 +49,32 @@ def table(title: str, groups: dict[str, dict[str, float]]) -> list[str]:
     return lines
 
 
+def model_tables(name: str, rows: list[dict]) -> list[str]:
+    """The benchmark's tables for one model's rows: all, per voice, per piece."""
+    keys = tuple(f[1] for f in FIGURES)
+    seeds = sorted({r.get("seed") for r in rows})
+    low = sorted({r["etude"] for r in rows if r.get("played_pitch_accuracy", 1.0) < 0.6})
+    return [f"\n{name}: {len(rows)} pieces x seeds {seeds}",
+            *table("all", summarise(rows, keys)),
+            *table("voice", summarise(rows, keys, by="voice")),
+            *table("piece", summarise(rows, keys, by="etude")),
+            f"pieces below 60 % played pitch in some voice or seed: {', '.join(low) or 'none'}"]
+
+
+def print_tables(paths: list[Path]) -> int:
+    rows: list[dict] = []
+    for path in paths:
+        try:
+            rows += json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            print(f"bench_unseen: error: {path}: {err}", file=sys.stderr)
+            return 2
+    rows = [{k: (float("nan") if v is None else v) for k, v in r.items()} for r in rows]
+    for name in dict.fromkeys(str(r.get("model")) for r in rows):
+        print("\n".join(model_tables(name, [r for r in rows if str(r.get("model")) == name])))
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument("--model", action="append", metavar="NAME=CHECKPOINT",
@@ -70,7 +96,13 @@ def main() -> int:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, help="write every row here")
+    parser.add_argument("--tables", type=Path, nargs="+", metavar="JSON",
+                        help="only print the tables of rows that earlier --json runs wrote "
+                             "(several files: their rows together, e.g. the two halves of "
+                             "the études run side by side)")
     args = parser.parse_args()
+    if args.tables:
+        return print_tables(args.tables)
     args.voices = args.voices or list(SELECTION_VOICES if args.selection else EVALUATION_VOICES)
     torch.set_num_threads(args.threads)
 
@@ -102,14 +134,7 @@ def main() -> int:
                     f"{r.get('implied_pitch_accuracy', float('nan')):.0%} features f0 "
                     f"{r.get('f0_steady', float('nan')):.0%}", flush=True))]
         name = (label or path) + (", --refine" if args.refine else "")
-        keys = tuple(f[1] for f in FIGURES)
-        print(f"\n{name}: {len(rows)} pieces x seeds {args.seeds}")
-        print("\n".join(table("all", summarise(rows, keys))))
-        print("\n".join(table("voice", summarise(rows, keys, by="voice"))))
-        print("\n".join(table("piece", summarise(rows, keys, by="etude"))))
-        low = sorted({r["etude"] for r in rows
-                      if r.get("played_pitch_accuracy", 1.0) < 0.6})
-        print(f"pieces below 60 % played pitch in some voice or seed: {', '.join(low) or 'none'}")
+        print("\n".join(model_tables(name, rows)))
         all_rows += rows
     print(f"\n{time.perf_counter() - started:.0f} s")
     if args.json:

@@ -21,6 +21,12 @@
 #   scripts/train_default.sh shipped     # stage 7, the shipped model: 12000 steps on the stage-7
 #                                        # set from stage 6's weights, hand weight 8, bow weight
 #                                        # 2, exported into the package
+#   scripts/train_default.sh mixed-data  # the 1.5-h set of the mixed-voice runs (seed 13), its
+#                                        # training-font variants rendered here, merged there
+#   scripts/train_default.sh mixed       # three 3800-step runs from stage 7's weights, side by
+#                                        # side: own voices + penetration losses (plain_p8),
+#                                        # mixed voices + penetration losses (mix_p8), mixed
+#                                        # voices alone (mix) -> runs/mixed_*
 #   scripts/train_default.sh data        # synthetic dataset into $DATA (GPU performer)
 #   scripts/train_default.sh default     # compact on the full schedule (90k steps) -> runs/default
 #   scripts/train_default.sh export      # runs/$RUN/final (RUN=default) -> elgar_phys/data/default_model
@@ -58,6 +64,8 @@ STAGE5=${STAGE5:-runs/stage5/final}  # stage 5's export (see "stage5")
 STAGE6_DATA=${STAGE6_DATA:-data/synth1h_stage6}  # stage 6's 1-hour set
 STAGE6=${STAGE6:-runs/stage6/final}  # stage 6's export (see "stage6")
 STAGE7_DATA=${STAGE7_DATA:-data/synth2h_stage7}  # stage 7's 2-hour set
+MIXED_DATA=${MIXED_DATA:-data/synth1h5_mixed}    # the mixed-voice runs' 1.5-hour set
+MIXED_VARIANTS=${MIXED_VARIANTS:-data/variants13}  # its training-font variants
 STEPS=${STEPS:-90000}            # ELGAR: 90k steps at batch 64
 BATCH=${BATCH:-64}               # global batch, split over the GPUs (must divide by NGPU)
 NGPU=${NGPU:-$( (nvidia-smi -L 2>/dev/null || true) | wc -l)}
@@ -196,6 +204,32 @@ case "${1:-}" in
         rm -rf elgar_phys/data/default_model
         "$BIN/elgar-phys" checkpoint export runs/shipped/checkpoints/step_0012000 \
             elgar_phys/data/default_model
+        ;;
+    mixed-data)
+        # The variants need FluidSynth and the training fonts (render them where those are and
+        # carry the folder); the set needs the GPU performer (180 clips, 380 s on one H100).
+        "$BIN/python" experiments/render_voice_variants.py render --seed 13 --hours 1.5 \
+            --out "$MIXED_VARIANTS" --jobs 2 --voices sf:timgm6mb sf:csound_gm sf:opl3
+        gpu_set "$MIXED_DATA" 1.5 13
+        "$BIN/python" experiments/render_voice_variants.py merge --data "$MIXED_DATA" \
+            --variants "$MIXED_VARIANTS"
+        ;;
+    mixed)
+        # Stage 7's weights (the shipped model then), AdamW at 3e-4 on a 3800-step cosine,
+        # hand weight 8, bow weight 2, the three side by side on one H100 over three calls of
+        # scripts/gpu/step.sh (ABL="hicl_bicl:8:2:plain:8 hicl_bicl:8:2:mix:8
+        # hicl_bicl:8:2:mix"). "Mixed": each window's own voice twice beside its one
+        # training-font variant, half of all windows augmented.
+        AUG="--aug-timbre-dropout 0.3 --aug-gain-db 12 --aug-tilt-db 12 --aug-eq-db 6"
+        AUG="$AUG --aug-noise-floor-prob 0.3 --aug-share 0.5"
+        MIX="--voice-variants --own-voice-repeats 2 $AUG"
+        INIT="--init-from elgar_phys/data/default_model --w-hand 8 --w-bow 2"
+        TRAIN_DATA=$MIXED_DATA LR=3e-4 short_train hicl_bicl runs/mixed_plain_p8 3800 \
+            $INIT --w-penetration 8 &
+        TRAIN_DATA=$MIXED_DATA LR=3e-4 short_train hicl_bicl runs/mixed_mix_p8 3800 \
+            $INIT --w-penetration 8 $MIX &
+        TRAIN_DATA=$MIXED_DATA LR=3e-4 short_train hicl_bicl runs/mixed_mix 3800 $INIT $MIX &
+        wait
         ;;
     data)
         "$BIN/elgar-phys" synth --out "$DATA" --hours "$HOURS" --seed "$SEED" --device cuda \

@@ -49,6 +49,11 @@ def table(title: str, groups: dict[str, dict[str, float]]) -> list[str]:
     return lines
 
 
+def label_tag(label: str) -> str:
+    """A folder name for a model's label."""
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in label)
+
+
 def model_tables(name: str, rows: list[dict]) -> list[str]:
     """The benchmark's tables for one model's rows: all, per voice, per piece."""
     keys = tuple(f[1] for f in FIGURES)
@@ -96,6 +101,9 @@ def main() -> int:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, help="write every row here")
+    parser.add_argument("--motions", type=Path, metavar="DIR",
+                        help="keep every generated motion here (one folder per model), e.g. "
+                             "for experiments/realism.py")
     parser.add_argument("--tables", type=Path, nargs="+", metavar="JSON",
                         help="only print the tables of rows that earlier --json runs wrote "
                              "(several files: their rows together, e.g. the two halves of "
@@ -132,7 +140,8 @@ def main() -> int:
                     f"  {r['etude']:<18} {r['voice']:<22} played "
                     f"{r.get('played_pitch_accuracy', float('nan')):.0%} implied "
                     f"{r.get('implied_pitch_accuracy', float('nan')):.0%} features f0 "
-                    f"{r.get('f0_steady', float('nan')):.0%}", flush=True))]
+                    f"{r.get('f0_steady', float('nan')):.0%}", flush=True),
+                motions_dir=args.motions / label_tag(label or path) if args.motions else None)]
         name = (label or path) + (", --refine" if args.refine else "")
         print("\n".join(model_tables(name, rows)))
         all_rows += rows

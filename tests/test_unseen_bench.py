@@ -38,3 +38,28 @@ def test_summaries_skip_what_was_not_measured():
     rows = [{"voice": "a", "x": 1.0}, {"voice": "a", "x": float("nan")}, {"voice": "b", "x": 3.0}]
     assert summarise(rows, ("x",)) == {"all": {"x": 2.0}}
     assert summarise(rows, ("x",), by="voice") == {"a": {"x": 1.0}, "b": {"x": 3.0}}
+
+
+def test_saved_rows_print_as_one_table(tmp_path):
+    """`bench_unseen.py --tables` joins the rows of runs made side by side (a None is a figure
+    that was not measured); a file it cannot read is one line and exit 2."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_unseen.py"
+    row = {"voice": "sf:fluidr3", "model": "m", "seed": 0, "played_pitch_accuracy": 0.5}
+    halves = [tmp_path / "a.json", tmp_path / "b.json"]
+    halves[0].write_text(json.dumps([dict(row, etude="slow_legato")]))
+    halves[1].write_text(json.dumps([dict(row, etude="rests", played_pitch_accuracy=0.7,
+                                          bsd_mm=None)]))
+    out = subprocess.run([sys.executable, str(script), "--tables", *map(str, halves)],
+                         capture_output=True, text=True, check=True).stdout
+    assert "m: 2 pieces x seeds [0]" in out
+    assert any(line.startswith("| all | 60.0 |") for line in out.splitlines())
+    assert "| rests | 70.0 |" in out and "below 60 % played pitch in some voice or seed: " \
+        "slow_legato" in out
+    bad = subprocess.run([sys.executable, str(script), "--tables", str(tmp_path / "none")],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

@@ -148,8 +148,9 @@ def score_motion(motion, piece: Piece) -> dict:
 
 
 def run_piece(piece: Piece, model, config: UnseenConfig,
-              pitch_config=None) -> dict:
-    """Generate from the piece's recording (through a file, as a user would) and score it."""
+              pitch_config=None, motions_dir: Path | None = None) -> dict:
+    """Generate from the piece's recording (through a file, as a user would) and score it;
+    with `motions_dir`, the motion is kept there as `<etude>_<voice tag>_s<seed>.npz`."""
     from elgar_phys.audio.f0 import PitchConfig, estimate_f0
     from elgar_phys.pipeline.generate import (
         GenerateConfig,
@@ -170,6 +171,12 @@ def run_piece(piece: Piece, model, config: UnseenConfig,
                           guidance=config.guidance,
                           steps=config.steps, device=config.device, refine=config.refine,
                           warn=lambda msg: None)
+    if motions_dir is not None:
+        from elgar_phys.motion.file import save_motion
+        from elgar_phys.synth.variants import voice_tag
+
+        save_motion(motion, Path(motions_dir) / f"{piece.etude}_{voice_tag(piece.voice)}"
+                    f"_s{config.seed}.npz")
     row = {"etude": piece.etude, "voice": piece.voice, **score_motion(motion, piece)}
     pitch = f0_from_features(features, spec)
     if pitch is not None:
@@ -181,14 +188,16 @@ def run_piece(piece: Piece, model, config: UnseenConfig,
 
 
 def run_benchmark(model, config: UnseenConfig = UnseenConfig(),
-                  progress: Callable[[dict], None] | None = None) -> list[dict]:
+                  progress: Callable[[dict], None] | None = None,
+                  motions_dir: Path | None = None) -> list[dict]:
     """Every étude in every voice: one row each (see `run_piece`)."""
     from elgar_phys.synth.etudes import etude_names
 
     rows = []
     for etude in config.etudes or etude_names():
         for voice in config.voices:
-            row = run_piece(render_piece(etude, voice, config), model, config)
+            row = run_piece(render_piece(etude, voice, config), model, config,
+                            motions_dir=motions_dir)
             rows.append(row)
             if progress is not None:
                 progress(row)

@@ -10,9 +10,9 @@ the worst penetration over pair classes (max depth, share of penetrating frames;
 clips, then the worst clip's), jerk and played-pitch accuracy, per model; with --refine, each
 model's `generate --refine` samples (the defaults) in a second row (--only-refined: that row
 alone; --no-repair: without the repair of stuck runs). --per-clip also prints every clip's
-figures; --clips limits the split to the clips named; --revoice generates from each clip's
-recording played again in the model's own voice (`generate --revoice`) rather than from the
-set's features.
+figures, --per-class every pair class's penetration over all clips; --clips limits the split to
+the clips named; --revoice generates from each clip's recording played again in the model's
+own voice (`generate --revoice`) rather than from the set's features.
 """
 
 from __future__ import annotations
@@ -71,6 +71,8 @@ def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance
         row["penetration_max_mm"] = float(max(depths, default=0.0))
         row["penetration_frames"] = float(max(ratios, default=0.0))
         row["clip"] = name
+        row["frames"] = motion.num_frames
+        row["classes"] = {c: (v["max_mm"], v["frame_ratio"]) for c, v in report.classes.items()}
         row["worst_class"] = max(report.classes, key=lambda c: report.classes[c]["max_mm"],
                                  default="")
         rows.append(row)
@@ -80,6 +82,20 @@ def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance
 def mean(rows: list[dict], key: str) -> float:
     values = [r[key] for r in rows if r.get(key) is not None and np.isfinite(r[key])]
     return float(np.mean(values)) if values else float("nan")
+
+
+def class_table(label: str, rows: list[dict]) -> list[str]:
+    """Every pair class over all clips: the deepest frame, the mean of the clips' deepest, and
+    the share of all frames that penetrate."""
+    total = sum(r["frames"] for r in rows)
+    lines = [f"{label}, by pair class:", "| pair class | deepest mm | mean of clips' deepest mm "
+             "| frames % |", "| --- | ---: | ---: | ---: |"]
+    for name in dict.fromkeys(c for r in rows for c in r["classes"]):
+        depths = [r["classes"][name][0] for r in rows if name in r["classes"]]
+        frames = sum(r["classes"][name][1] * r["frames"] for r in rows if name in r["classes"])
+        lines.append(f"| {name} | {max(depths):.1f} | {np.mean(depths):.1f} | "
+                     f"{100 * frames / total:.1f} |")
+    return lines
 
 
 def main() -> None:
@@ -102,6 +118,8 @@ def main() -> None:
                         help="generate from each recording played again in the model's voice")
     parser.add_argument("--clips", nargs="+", default=None, help="only these clips of the split")
     parser.add_argument("--per-clip", action="store_true", help="also every clip's figures")
+    parser.add_argument("--per-class", action="store_true",
+                        help="also every pair class's penetration over all clips")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     names = [n for n in held_out(args.data, args.split) if not args.clips or n in args.clips]
@@ -111,6 +129,7 @@ def main() -> None:
               "worst clip: max mm", "worst clip: frames %", "jerk m/s³", "played pitch %"]
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     start = time.perf_counter()
+    classes: list[str] = []
     for spec in args.model:
         label, _, checkpoint = spec.rpartition("=")
         modes = (True,) if args.only_refined else (False, True) if args.refine else (False,)
@@ -129,6 +148,8 @@ def main() -> None:
                       f"{mean(rows, 'jerk_m_s3'):.0f}",
                       f"{100 * mean(rows, 'played_pitch_accuracy'):.1f}"]
             lines.append("| " + " | ".join(cells) + " |")
+            if args.per_class:
+                classes += class_table(cells[0], rows)
             if args.per_clip:
                 for r in rows:
                     print(f"{cells[0]}: {r['clip']} FCD {r['fcd_mm']:.2f} BSD {r['bsd_mm']:.2f} "
@@ -140,6 +161,8 @@ def main() -> None:
           f"DDIM {args.steps}, w = {args.guidance}, seed {args.seed}, "
           f"{time.perf_counter() - start:.0f} s")
     print("\n".join(lines))
+    if classes:
+        print("\n".join(classes))
 
 
 if __name__ == "__main__":

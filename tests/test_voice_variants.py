@@ -156,6 +156,8 @@ def test_merged_variants_give_each_window_once_per_voice(tmp_path):
     twice = WindowDataset(data, "train", window=30, hop=15, variants=True, own_repeats=2)
     voices = [v for _, _, v in twice.index]
     assert voices.count(0) == 2 * len(plain) and voices.count(1) == len(plain)
+    # Without variants there is nothing to outweigh: each window once.
+    assert len(WindowDataset(data, "train", window=30, hop=15, own_repeats=2)) == len(plain)
 
 
 def test_merge_refuses_a_variant_of_another_length(tmp_path):

@@ -145,8 +145,14 @@ class WindowDataset(torch.utils.data.Dataset):
         self.clips = [load_clip(self.root, c["name"], c.get("variants") if variants else None)
                       for c in entries]
         self.index = [(c, int(s), v) for c, clip in enumerate(self.clips)
-                      for v in [0] * own_repeats + list(range(1, 1 + len(clip.variant_features)))
+                      for v in self._voices(len(clip.variant_features), own_repeats)
                       for s in window_starts(clip.num_frames, window, hop)]
+
+    @staticmethod
+    def _voices(variants: int, own_repeats: int) -> list[int]:
+        """The voice of each copy of a window: its own (0) `own_repeats` times beside its
+        variants (1..), or once for a clip that has none."""
+        return [0] * (own_repeats if variants else 1) + list(range(1, 1 + variants))
 
     @property
     def feature_dim(self) -> int:

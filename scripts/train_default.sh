@@ -18,15 +18,16 @@
 #   scripts/train_default.sh stage6      # 7000 steps on the stage-6 set from stage 5's weights,
 #                                        # hand weight 8, bow weight 2
 #   scripts/train_default.sh stage7-data # the 2-h set of stage 7 (seed 10, 20-mm hover, grid SDF)
-#   scripts/train_default.sh shipped     # stage 7, the shipped model: 12000 steps on the stage-7
-#                                        # set from stage 6's weights, hand weight 8, bow weight
-#                                        # 2, exported into the package
+#   scripts/train_default.sh shipped     # stage 7 (shipped before stage 8): 12000 steps on the
+#                                        # stage-7 set from stage 6's weights, hand weight 8,
+#                                        # bow weight 2, exported into the package
 #   scripts/train_default.sh mixed-data  # the 1.5-h set of the mixed-voice runs (seed 13), its
 #                                        # training-font variants rendered here, merged there
 #   scripts/train_default.sh mixed       # three 3800-step runs from stage 7's weights, side by
 #                                        # side: own voices + penetration losses (plain_p8),
 #                                        # mixed voices + penetration losses (mix_p8), mixed
-#                                        # voices alone (mix) -> runs/mixed_*
+#                                        # voices alone (mix) -> runs/mixed_*; mix_p8 is stage
+#                                        # 8, the shipped model, exported into the package
 #   scripts/train_default.sh data        # synthetic dataset into $DATA (GPU performer)
 #   scripts/train_default.sh default     # compact on the full schedule (90k steps) -> runs/default
 #   scripts/train_default.sh export      # runs/$RUN/final (RUN=default) -> elgar_phys/data/default_model
@@ -230,6 +231,9 @@ case "${1:-}" in
             $INIT --w-penetration 8 $MIX &
         TRAIN_DATA=$MIXED_DATA LR=3e-4 short_train hicl_bicl runs/mixed_mix 3800 $INIT $MIX &
         wait
+        rm -rf elgar_phys/data/default_model
+        "$BIN/elgar-phys" checkpoint export runs/mixed_mix_p8/checkpoints/step_0003800 \
+            elgar_phys/data/default_model
         ;;
     data)
         "$BIN/elgar-phys" synth --out "$DATA" --hours "$HOURS" --seed "$SEED" --device cuda \

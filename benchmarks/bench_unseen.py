@@ -32,6 +32,7 @@ from elgar_phys.evaluation.unseen import (
     run_benchmark,
     summarise,
 )
+from elgar_phys.synth.variants import voice_tag  # a folder name for any label
 
 FIGURES = (("played %", "played_pitch_accuracy", 100), ("implied %", "implied_pitch_accuracy", 100),
            ("FCD mm", "fcd_mm", 1), ("BSD mm", "bsd_mm", 1),
@@ -47,11 +48,6 @@ def table(title: str, groups: dict[str, dict[str, float]]) -> list[str]:
         lines.append("| " + " | ".join([name] + [f"{means[key] * scale:.1f}"
                                                  for _, key, scale in FIGURES]) + " |")
     return lines
-
-
-def label_tag(label: str) -> str:
-    """A folder name for a model's label."""
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in label)
 
 
 def model_tables(name: str, rows: list[dict]) -> list[str]:
@@ -141,7 +137,7 @@ def main() -> int:
                     f"{r.get('played_pitch_accuracy', float('nan')):.0%} implied "
                     f"{r.get('implied_pitch_accuracy', float('nan')):.0%} features f0 "
                     f"{r.get('f0_steady', float('nan')):.0%}", flush=True),
-                motions_dir=args.motions / label_tag(label or path) if args.motions else None)]
+                motions_dir=args.motions / voice_tag(label or path) if args.motions else None)]
         name = (label or path) + (", --refine" if args.refine else "")
         print("\n".join(model_tables(name, rows)))
         all_rows += rows

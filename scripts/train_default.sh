@@ -65,6 +65,7 @@ STAGE5=${STAGE5:-runs/stage5/final}  # stage 5's export (see "stage5")
 STAGE6_DATA=${STAGE6_DATA:-data/synth1h_stage6}  # stage 6's 1-hour set
 STAGE6=${STAGE6:-runs/stage6/final}  # stage 6's export (see "stage6")
 STAGE7_DATA=${STAGE7_DATA:-data/synth2h_stage7}  # stage 7's 2-hour set
+STAGE7=${STAGE7:-runs/shipped/checkpoints/step_0012000}  # stage 7's last checkpoint ("shipped")
 MIXED_DATA=${MIXED_DATA:-data/synth1h5_mixed}    # the mixed-voice runs' 1.5-hour set
 MIXED_VARIANTS=${MIXED_VARIANTS:-data/variants13}  # its training-font variants
 STEPS=${STEPS:-90000}            # ELGAR: 90k steps at batch 64
@@ -216,7 +217,7 @@ case "${1:-}" in
             --variants "$MIXED_VARIANTS"
         ;;
     mixed)
-        # Stage 7's weights (the shipped model then), AdamW at 3e-4 on a 3800-step cosine,
+        # Stage 7's weights (the package's model when these ran), AdamW at 3e-4 on a 3800-step cosine,
         # hand weight 8, bow weight 2, the three side by side on one H100 over three calls of
         # scripts/gpu/step.sh (ABL="hicl_bicl:8:2:plain:8 hicl_bicl:8:2:mix:8
         # hicl_bicl:8:2:mix"). "Mixed": each window's own voice twice beside its one
@@ -224,7 +225,7 @@ case "${1:-}" in
         AUG="--aug-timbre-dropout 0.3 --aug-gain-db 12 --aug-tilt-db 12 --aug-eq-db 6"
         AUG="$AUG --aug-noise-floor-prob 0.3 --aug-share 0.5"
         MIX="--voice-variants --own-voice-repeats 2 $AUG"
-        INIT="--init-from elgar_phys/data/default_model --w-hand 8 --w-bow 2"
+        INIT="--init-from $STAGE7 --w-hand 8 --w-bow 2"
         TRAIN_DATA=$MIXED_DATA LR=3e-4 short_train hicl_bicl runs/mixed_plain_p8 3800 \
             $INIT --w-penetration 8 &
         TRAIN_DATA=$MIXED_DATA LR=3e-4 short_train hicl_bicl runs/mixed_mix_p8 3800 \

@@ -2,11 +2,14 @@
 
     python benchmarks/bench_f0.py [AUDIO] [--seconds S] [--methods crepe-tiny crepe-full pyin]
         [--batch-sizes 64 512] [--repeats N]
+    python benchmarks/bench_f0.py --networks [--capacities full tiny] [--frames 256]
 
 Without AUDIO it times a synthetic 10 s bowed-string-like tone (glide plus vibrato). Weight
 loading is timed apart from inference; the cache is not used. --batch-sizes times CREPE at each
 number of frames per forward pass (`PitchConfig.batch_size`), alternating over --repeats
-rounds, and says whether the tracks are the same.
+rounds, and says whether the tracks are the same. --networks times the project's CREPE network
+(`elgar_phys.audio.crepe_net`) against torchcrepe's own on the same frames, alternating over
+--repeats rounds (best of each kept), and prints their largest activation difference.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import numpy as np
 import torch
 
 from elgar_phys.audio.decode import PITCH_SR, load_audio
-from elgar_phys.audio.f0 import PitchConfig, crepe_model, estimate_f0
+from elgar_phys.audio.f0 import PitchConfig, crepe_model, estimate_f0, torchcrepe_model
 
 METHODS = {
     "crepe-tiny": PitchConfig(method="crepe", model="tiny"),
@@ -56,6 +59,29 @@ def bench(name: str, samples: np.ndarray, sr: int, batch_size: int | None = None
     return track
 
 
+def compare_networks(capacities: list[str], frames: int, repeats: int, batch: int = 64) -> None:
+    """Milliseconds per frame of both CREPE networks, and how far their activations differ."""
+    rng = np.random.default_rng(0)
+    x = torch.from_numpy(rng.standard_normal((frames, 1024)).astype(np.float32))
+    for capacity in capacities:
+        nets = {"torchcrepe": torchcrepe_model(capacity), "crepe_net": crepe_model(capacity)}
+        best = dict.fromkeys(nets, float("inf"))
+        outs = {}
+        with torch.inference_mode():
+            for net in nets.values():
+                net(x[:batch])  # warm-up
+            for _ in range(repeats):
+                for name, net in nets.items():
+                    start = time.perf_counter()
+                    outs[name] = torch.cat([net(x[i:i + batch]) for i in range(0, frames, batch)])
+                    best[name] = min(best[name], time.perf_counter() - start)
+        diff = (outs["torchcrepe"] - outs["crepe_net"]).abs().max().item()
+        ms = {name: 1000 * seconds / frames for name, seconds in best.items()}
+        print(f"crepe-{capacity}: torchcrepe {ms['torchcrepe']:.2f} ms/frame, crepe_net "
+              f"{ms['crepe_net']:.2f} ms/frame ({ms['torchcrepe'] / ms['crepe_net']:.2f}x), "
+              f"largest activation difference {diff:.1e}, {frames} frames, batches of {batch}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("audio", nargs="?", help="audio file (default: synthetic 10 s tone)")
@@ -63,7 +89,16 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=list(METHODS))
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[None])
     parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--networks", action="store_true",
+                        help="time torchcrepe's network against the project's")
+    parser.add_argument("--capacities", nargs="+", default=["full", "tiny"])
+    parser.add_argument("--frames", type=int, default=256, help="frames for --networks")
     args = parser.parse_args()
+    if args.networks:
+        print(f"cpus={os.cpu_count()} torch_threads={torch.get_num_threads()} "
+              f"torch={torch.__version__}")
+        compare_networks(args.capacities, args.frames, max(1, args.repeats))
+        return
 
     if args.audio:
         samples, sr = load_audio(args.audio)

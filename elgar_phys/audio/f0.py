@@ -191,9 +191,8 @@ def _import_torchcrepe() -> types.ModuleType:
     return torchcrepe
 
 
-@lru_cache(maxsize=4)
-def crepe_model(capacity: str = "full", device: str = "cpu"):
-    """CREPE network with the weights shipped in torchcrepe's package (no download)."""
+def torchcrepe_model(capacity: str = "full", device: str = "cpu"):
+    """torchcrepe's own network with the weights shipped in its package (no download)."""
     import torch
 
     torchcrepe = _import_torchcrepe()
@@ -201,8 +200,16 @@ def crepe_model(capacity: str = "full", device: str = "cpu"):
     if not weights.is_file():
         raise ImportError(f"torchcrepe ships no weights for model {capacity!r} at {weights}")
     model = torchcrepe.Crepe(capacity)
-    model.load_state_dict(torch.load(weights, map_location=device, weights_only=True))
+    model.load_state_dict(torch.load(weights, map_location="cpu", weights_only=True))
     return model.to(device).eval()
+
+
+@lru_cache(maxsize=4)
+def crepe_model(capacity: str = "full", device: str = "cpu"):
+    """The CREPE network that tracks f0: torchcrepe's weights in `CrepeNet`'s faster layers."""
+    from elgar_phys.audio.crepe_net import CrepeNet
+
+    return CrepeNet(torchcrepe_model(capacity).state_dict()).to(device)
 
 
 def _crepe_frames(samples: np.ndarray, centres: np.ndarray) -> np.ndarray:

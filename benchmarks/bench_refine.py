@@ -15,7 +15,7 @@ hold, at most N steps.
     python benchmarks/bench_refine.py --generate [--audio demo PATH ...] [--max-seconds 20]
 
 `generate --refine` against plain generation with the shipped model (or `--checkpoint`), in one
-run per recording: plain, post-hoc projection only (`--no-guide`), guided sampling + post-hoc
+run per recording: plain, post-hoc projection only (the default), guided sampling + post-hoc
 projection, and guided sampling alone (`--refine-steps 0`). Features are computed once and cut
 to `--max-seconds`; their time counts towards generation. Prints the check's figures (without
 MuJoCo), the projection steps taken and the objective per frame of each result, the time of
@@ -61,13 +61,15 @@ def _generate_modes(args) -> dict[str, dict]:
     """GenerateConfig overrides and the refine flag of each compared mode."""
     from elgar_phys.physics.guidance import GuidanceConfig
 
-    guide = GuidanceConfig(**{k: v for k, v in (
+    guide = GuidanceConfig(enabled=True, **{k: v for k, v in (
         ("strength", args.guide_strength), ("schedule", args.guide_schedule),
         ("start", args.guide_start), ("every", args.guide_every),
         ("max_norm", args.guide_max_norm)) if v is not None})
     steps = {} if args.refine_steps is None else {"refine_steps": args.refine_steps}
     if args.refine_round_steps is not None:
         steps["refine_round_steps"] = args.refine_round_steps
+    if args.refine_min_steps is not None:
+        steps["refine_min_steps"] = args.refine_min_steps
     return {"plain": {"refine": False, "config": {}},
             "post-hoc only": {"refine": True,
                               "config": {"guide": GuidanceConfig(enabled=False), **steps}},
@@ -167,6 +169,8 @@ def main() -> None:
     g.add_argument("--refine-steps", type=int, default=None)
     g.add_argument("--refine-round-steps", type=int, default=None,
                    help="projection steps between re-selections of the SDF active sets")
+    g.add_argument("--refine-min-steps", type=int, default=None,
+                   help="projection steps before the first check")
     g.add_argument("--guide-strength", type=float, default=None)
     g.add_argument("--guide-schedule", default=None)
     g.add_argument("--guide-start", type=float, default=None)

@@ -9,7 +9,8 @@ for BF1 and BCS. Printed: mean FCD, BSD, BF1, BCS, implied-pitch accuracy, strin
 the worst penetration over pair classes (max depth, share of penetrating frames; means over the
 clips, then the worst clip's), jerk and played-pitch accuracy, per model; with --refine, each
 model's `generate --refine` samples (the defaults) in a second row (--only-refined: that row
-alone; --no-repair: without the repair of stuck runs). --per-clip also prints every clip's
+alone; --no-repair: without the repair of stuck runs; --guide: with the sampler's physics
+guidance, `generate --refine --guide`). --per-clip also prints every clip's
 figures, --per-class every pair class's penetration over all clips; --clips limits the split to
 the clips named; --revoice generates from each clip's recording played again in the model's
 own voice (`generate --revoice`) rather than from the set's features.
@@ -39,13 +40,14 @@ def held_out(data: Path, split: str) -> list[str]:
 
 def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance: float,
              device: str, refine: bool = False, repair: bool = True, seed: int = 0,
-             revoice: bool = False) -> list[dict]:
+             revoice: bool = False, guide: bool = False) -> list[dict]:
     from elgar_phys.audio.features import FeatureSpec
     from elgar_phys.audio.targets import targets_from_audio
     from elgar_phys.check.measure import CheckConfig, check_motion
     from elgar_phys.model.checkpoint import load_checkpoint
     from elgar_phys.motion.file import load_motion
-    from elgar_phys.pipeline.generate import GenerateConfig, generate, recording_features
+    from elgar_phys.physics.guidance import GuidanceConfig
+    from elgar_phys.pipeline.generate import GenerateConfig, generate_detailed, recording_features
 
     model = load_checkpoint(checkpoint, device)
     manifest = json.loads((data / "manifest.json").read_text())
@@ -58,8 +60,10 @@ def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance
         if revoice:  # the clip's recording played again in the model's own voice
             features = recording_features(model.feature_spec, data / "clips" / f"{name}.wav",
                                           GenerateConfig(seed=seed, device=device, revoice=True))
-        motion = generate(features=features, checkpoint=model, seed=seed, guidance=guidance,
-                          steps=steps, device=device, refine=refine, repair=repair)
+        config = GenerateConfig(seed=seed, guidance=guidance, steps=steps, device=device,
+                                refine_repair=repair, guide=GuidanceConfig(enabled=guide))
+        motion = generate_detailed(features=features, checkpoint=model, config=config,
+                                   refine=refine).motion
         reference = load_motion(data / "clips" / f"{name}.npz")
         targets = targets_from_audio(data / "clips" / f"{name}.wav", motion.num_frames,
                                      motion.fps)
@@ -114,6 +118,8 @@ def main() -> None:
     parser.add_argument("--no-repair", action="store_true",
                         help="refine without GenerateConfig.refine_repair (stuck runs' repair)")
     parser.add_argument("--only-refined", action="store_true", help="skip the plain rows")
+    parser.add_argument("--guide", action="store_true",
+                        help="refine with the sampler's physics guidance (generate --guide)")
     parser.add_argument("--revoice", action="store_true",
                         help="generate from each recording played again in the model's voice")
     parser.add_argument("--clips", nargs="+", default=None, help="only these clips of the split")
@@ -135,10 +141,12 @@ def main() -> None:
         modes = (True,) if args.only_refined else (False, True) if args.refine else (False,)
         for refine in modes:
             rows = evaluate(args.data, names, checkpoint, args.steps, args.guidance,
-                            args.device, refine, not args.no_repair, args.seed, args.revoice)
+                            args.device, refine, not args.no_repair, args.seed, args.revoice,
+                            args.guide)
             cells = [(label or checkpoint) + (", --revoice" if args.revoice else "")
                      + (", --refine" if refine else "")
-                     + (" (no repair)" if refine and args.no_repair else "")]
+                     + (" (no repair)" if refine and args.no_repair else "")
+                     + (" (guided)" if refine and args.guide else "")]
             cells += [f"{mean(rows, key) * scale:.2f}" if key in ("bf1", "bcs")
                       else f"{mean(rows, key) * scale:.1f}" for _, key, scale in COLUMNS]
             cells += [f"{mean(rows, 'penetration_max_mm'):.1f}",

@@ -69,7 +69,7 @@ def _config(**kw) -> gen.GenerateConfig:
     return gen.GenerateConfig(steps=4, overlap=OVERLAP, chunk_windows=CHUNK, **kw)
 
 
-EVERY_STEP = dict(strength=1e-5, start=1.0, every=1)  # every step guided
+EVERY_STEP = dict(enabled=True, strength=1e-5, start=1.0, every=1)  # every step guided
 
 
 class _PullToF0:
@@ -92,8 +92,8 @@ def _pulled(f0: np.ndarray, factory=None):
     model = Denoiser(DenoiserConfig.named("tiny", audio_dim=6, window=WINDOW)).eval()
     diffusion = Diffusion()
     obj = _PullToF0()
-    guide = SamplingGuidance(GuidanceConfig(strength=0.5, schedule="constant", start=1.0,
-                                            every=1, max_norm=1e6),
+    guide = SamplingGuidance(GuidanceConfig(enabled=True, strength=0.5, schedule="constant",
+                                            start=1.0, every=1, max_norm=1e6),
                              targets_from_f0(f0), Normalizer.identity(309),
                              diffusion.ddim_timesteps(3), diffusion.num_steps, objective=obj)
     calls: list[tuple[int, int]] = []
@@ -143,10 +143,11 @@ def test_targets_window_pads_past_the_clip():
 
 def test_step_weights_follow_schedule_start_and_every():
     ts = Diffusion().ddim_timesteps(10)  # 999, 888, ..., 111, 0
-    w = GuidanceConfig(schedule="linear", start=0.35, every=2).step_weights(ts, 1000)
+    w = GuidanceConfig(enabled=True, schedule="linear", start=0.35, every=2).step_weights(ts, 1000)
     # Below 35 % of the diffusion time: t = 333, 222, 111, 0; every other one back from t = 0.
     np.testing.assert_allclose(w, [0] * 7 + [1 - 0.222, 0, 1.0])
-    assert GuidanceConfig(strength=0.0).step_weights(ts, 1000) == [0.0] * 10
+    assert GuidanceConfig(enabled=True, strength=0.0).step_weights(ts, 1000) == [0.0] * 10
+    assert GuidanceConfig().step_weights(ts, 1000) == [0.0] * 10  # off by default
     assert GuidanceConfig(enabled=False).step_weights(ts, 1000) == [0.0] * 10
 
 
@@ -232,6 +233,13 @@ def test_cli_generates_with_guidance(checkpoint, tmp_path, capsys):
                  "--no-check"])
     printed = capsys.readouterr().out
     assert code == 0 and "guided sampling" not in printed and "refined in 2 steps" in printed
+    # The projection alone is the default; --guide asks for the guidance at its defaults.
+    for flags, guided in (([], False), (["--guide"], True)):
+        code = main(["generate", "--features", str(feats), "--checkpoint", str(checkpoint),
+                     "-o", str(out), "--steps", "3", "--refine", "--refine-steps", "2",
+                     "--no-check", *flags])
+        printed = capsys.readouterr().out
+        assert code == 0 and ("guided sampling" in printed) == guided, flags
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -242,6 +250,8 @@ def test_cli_generates_with_guidance(checkpoint, tmp_path, capsys):
     (["--guide-strength", "1e-5"], "need --refine"),
     (["--no-guide"], "need --refine"),
     (["--refine", "--no-guide", "--guide-every", "3"], "--no-guide contradicts"),
+    (["--guide"], "need --refine"),
+    (["--refine", "--no-guide", "--guide"], "--no-guide contradicts"),
 ])
 def test_cli_bad_guidance_flags_are_one_line_and_exit_2(tmp_path, capsys, argv, message):
     code = main(["generate", *argv, "-o", str(tmp_path / "m.npz")])

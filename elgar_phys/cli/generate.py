@@ -227,12 +227,13 @@ def _refine_options(args: argparse.Namespace) -> dict:
     given = {field: getattr(args, flag) for flag, field in _GUIDE_FLAGS.items()
              if getattr(args, flag) is not None}
     if not args.refine:
-        if given or args.no_guide or args.refine_steps is not None:
-            raise UsageError("--guide-*, --no-guide and --refine-steps need --refine")
+        if given or args.guide or args.no_guide or args.refine_steps is not None:
+            raise UsageError("--guide, --guide-*, --no-guide and --refine-steps need --refine")
         return {}
-    if args.no_guide and given:
-        raise UsageError("--no-guide contradicts --guide-*")
-    options = {"guide": GuidanceConfig(enabled=not args.no_guide, **given)}
+    if args.no_guide and (given or args.guide):
+        raise UsageError("--no-guide contradicts --guide and --guide-*")
+    # A --guide-* setting asks for the guidance it sets.
+    options = {"guide": GuidanceConfig(enabled=args.guide or bool(given), **given)}
     if args.refine_steps is not None:
         options["refine_steps"] = args.refine_steps
     return options
@@ -283,10 +284,14 @@ def register(subparsers) -> None:
                    help="let the model hear the recording's notes played in the project's own "
                         "voice (transcribed from the check's f0) instead of the recording")
     p.add_argument("--refine", action="store_true",
-                   help="physics guidance of the sampler, then a short post-hoc projection "
-                        "(elgar_phys.physics.guidance, elgar_phys.physics.refine)")
+                   help="a short post-hoc projection of the sample onto the physics "
+                        "(elgar_phys.physics.refine); with --guide, physics guidance of the "
+                        "sampler first (elgar_phys.physics.guidance)")
     d = GuidanceConfig()
     g = p.add_argument_group("with --refine")
+    g.add_argument("--guide", action="store_true",
+                   help="physics guidance of the sampler before the projection (off by "
+                        "default: slower, and no better with the shipped model)")
     g.add_argument("--guide-strength", metavar="S", type=float, default=None,
                    help="step per unit gradient of the objective (weighted mm², normalised "
                         f"motion), 0 = unguided (default {d.strength:g})")
@@ -300,7 +305,7 @@ def register(subparsers) -> None:
     g.add_argument("--guide-max-norm", metavar="N", type=float, default=None,
                    help=f"cap on each frame's guidance step (default {d.max_norm:g})")
     g.add_argument("--no-guide", action="store_true",
-                   help="no guidance: the post-hoc projection only")
+                   help="no guidance, the post-hoc projection only (the default)")
     g.add_argument("--refine-steps", metavar="N", type=int, default=None,
                    help=f"budget of post-hoc L-BFGS steps, 0 = none; it stops earlier once "
                         f"the refinement's thresholds hold (default {GenerateConfig.refine_steps})")

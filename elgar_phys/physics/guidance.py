@@ -36,12 +36,14 @@ SCHEDULES = ("constant", "linear", "cosine")
 
 @dataclass(frozen=True)
 class GuidanceConfig:
-    """Guidance during sampling (`generate --refine`); `enabled=False` leaves only the post-hoc
-    projection. Defaults keep the guided steps to the last third of sampling, every eighth one
-    (3 gradient passes at DDIM 50): on the CPU the same time buys more in the projection that
-    follows (see benchmarks/bench_refine.py --generate for what each costs and gains)."""
+    """Guidance during sampling (`generate --refine --guide`). Off by default: with the shipped
+    model, guided sampling alone penetrates deeper than the plain sample, and before the
+    post-hoc projection it costs more time than the projection saves for the same result
+    (`benchmarks/bench_refine.py --generate`, `experiments/model_table.py --refine [--guide]`;
+    docs/refinement.md). When on, the guided steps are the last third of sampling, every
+    eighth one (3 gradient passes at DDIM 50)."""
 
-    enabled: bool = True
+    enabled: bool = False
     # Step per unit gradient of the frame-summed objective (weighted mm²) in normalised units.
     # The shipped model's unguided samples (~20 mm off the contact points) get a median frame
     # step of ~0.2 from it, before the schedule's weight.

@@ -58,7 +58,8 @@ class GenerateConfig:
     # DDIM step: a short clip's steps are bound by kernel launches (benchmarks/bench_generate.py
     # --cuda-graphs on off compares).
     cuda_graphs: bool = True
-    # With refine: physics guidance of the sampler, then at most `refine_steps` L-BFGS steps of
+    # With refine: the sampler's physics guidance where `guide` is enabled (it is not by
+    # default, elgar_phys.physics.guidance), then at most `refine_steps` L-BFGS steps of
     # post-hoc projection (elgar_phys.physics.refine; 0: none), checked every
     # `refine_round_steps` from `refine_min_steps` on and stopped once the refinement's
     # thresholds hold (check.Thresholds.refined). With the finger lift in the warm start the
@@ -409,8 +410,9 @@ def generate(audio: str | Path | None = None, features: str | Path | np.ndarray 
     `features` is a (T, F) array or a `.npy` file of raw features in the checkpoint's feature
     spec. Audio without playing (under 2 % voiced frames: silence, noise) gives the resting
     performer and a warning instead of a sample. `guidance`, `steps`: CFG weight and DDIM steps
-    (None: the checkpoint's). `refine`: physics guidance of the sampler, then the post-hoc
-    projection of elgar_phys.physics.refine (`GenerateConfig.guide`, `refine_steps`); `repair`:
+    (None: the checkpoint's). `refine`: the post-hoc projection of elgar_phys.physics.refine
+    (`refine_steps`; the sampler's physics guidance only where `GenerateConfig.guide` asks for
+    it); `repair`:
     with `GenerateConfig.refine_repair`; `revoice`: `GenerateConfig.revoice`.
     """
     return generate_detailed(audio, features, checkpoint, GenerateConfig(

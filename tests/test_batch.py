@@ -157,6 +157,24 @@ def test_recordings_sampled_together_give_the_motions_of_one_at_a_time(checkpoin
     assert [f["status"] for f in summary["files"] if "broken" in f["input"]] == ["error"]
 
 
+def test_refined_recordings_sampled_together_are_refined_as_alone(checkpoint, tmp_path):
+    """--refine (the projection alone, unguided) lets recordings share the sampling; each is
+    still projected against its own recording."""
+    src = tmp_path / "in"
+    wavs = _recordings(src)
+    extra = ("--no-check", "--refine", "--refine-steps", "2")
+    assert main(_argv(src, tmp_path / "one", checkpoint, *extra, "--together", "1")) == 0
+    assert main(_argv(src, tmp_path / "two", checkpoint, *extra, "--together", "2")) == 0
+    assert main(_argv(src, tmp_path / "raw", checkpoint, "--no-check", "--together", "2")) == 0
+    for w in wavs:
+        a = load_motion(tmp_path / "one" / f"{w.stem}.npz")
+        b = load_motion(tmp_path / "two" / f"{w.stem}.npz")
+        np.testing.assert_allclose(b.poses, a.poses, atol=1e-4)
+        np.testing.assert_allclose(b.bow_dir, a.bow_dir, atol=1e-4)
+        raw = load_motion(tmp_path / "raw" / f"{w.stem}.npz")
+        assert np.abs(b.poses - raw.poses).max() > 1e-3  # the projection moved it
+
+
 def test_a_run_killed_half_way_resumes_without_redoing_finished_files(checkpoint, tmp_path):
     src = tmp_path / "in"
     wavs = _recordings(src, seconds=(1.0, 3.0, 3.0, 3.0))

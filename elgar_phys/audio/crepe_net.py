@@ -13,34 +13,32 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-LAYERS = 6
 FIRST_PADDING = (254, 254)  # layer 1 (kernel 512, stride 4) keeps 256 of the 1024 samples
-PADDING = (31, 32)  # kernel 64, stride 1: "same" length
-BATCH_NORM_EPS = 0.0010000000474974513  # torchcrepe's (converted from the Keras model)
+PADDING = (31, 32)  # kernel 64, stride 1: "same" length (torchcrepe pads in its forward pass)
 
 
 class CrepeNet(torch.nn.Module):
     """(B, 1024) normalised 16 kHz frames -> (B, 360) pitch-bin activations in [0, 1]."""
 
-    def __init__(self, state: dict[str, torch.Tensor]):
+    def __init__(self, source: torch.nn.Module):
+        """The layers of `source`, a loaded `torchcrepe.Crepe`: its weights, strides and batch
+        norm constants."""
         super().__init__()
         self.convs = torch.nn.ModuleList()
         self.norms = torch.nn.ModuleList()
-        for i in range(1, LAYERS + 1):
-            weight = state[f"conv{i}.weight"]  # (out, in, k, 1)
-            conv = torch.nn.Conv1d(weight.shape[1], weight.shape[0], weight.shape[2],
-                                   stride=4 if i == 1 else 1)
-            conv.weight.data.copy_(weight[..., 0])
-            conv.bias.data.copy_(state[f"conv{i}.bias"])
-            norm = torch.nn.BatchNorm1d(weight.shape[0], eps=BATCH_NORM_EPS)
-            for key in ("weight", "bias", "running_mean", "running_var"):
-                getattr(norm, key).data.copy_(state[f"conv{i}_BN.{key}"])
+        for i in range(1, 7):
+            conv2d, norm2d = getattr(source, f"conv{i}"), getattr(source, f"conv{i}_BN")
+            out, inp, kernel, _ = conv2d.weight.shape  # (out, in, k, 1)
+            conv = torch.nn.Conv1d(inp, out, kernel, stride=conv2d.stride[0])
+            conv.weight.data.copy_(conv2d.weight.data[..., 0])
+            conv.bias.data.copy_(conv2d.bias.data)
+            norm = torch.nn.BatchNorm1d(out, eps=norm2d.eps)
+            norm.load_state_dict(norm2d.state_dict())
             self.convs.append(conv)
             self.norms.append(norm)
-        classifier = state["classifier.weight"]
-        self.classifier = torch.nn.Linear(classifier.shape[1], classifier.shape[0])
-        self.classifier.weight.data.copy_(classifier)
-        self.classifier.bias.data.copy_(state["classifier.bias"])
+        self.classifier = torch.nn.Linear(source.classifier.in_features,
+                                          source.classifier.out_features)
+        self.classifier.load_state_dict(source.classifier.state_dict())
         self.eval()
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:

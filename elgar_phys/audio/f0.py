@@ -209,7 +209,7 @@ def crepe_model(capacity: str = "full", device: str = "cpu"):
     """The CREPE network that tracks f0: torchcrepe's weights in `CrepeNet`'s faster layers."""
     from elgar_phys.audio.crepe_net import CrepeNet
 
-    return CrepeNet(torchcrepe_model(capacity).state_dict()).to(device)
+    return CrepeNet(torchcrepe_model(capacity)).to(device)
 
 
 def _crepe_frames(samples: np.ndarray, centres: np.ndarray) -> np.ndarray:

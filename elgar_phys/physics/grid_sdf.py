@@ -92,16 +92,15 @@ def _trilinear(values: torch.Tensor, dims: tuple[int, int, int], base: torch.Ten
     integer node `idx` (N, 3) plus `frac` (N, 3) in [0, 1]."""
     sy, sx = dims[2], dims[1] * dims[2]
     flat = base + idx[:, 0] * sx + idx[:, 1] * sy + idx[:, 2]
-    out = frac.new_zeros(frac.shape[0])
-    for dx in (0, 1):
-        wx = frac[:, 0] if dx else 1 - frac[:, 0]
-        for dy in (0, 1):
-            wy = frac[:, 1] if dy else 1 - frac[:, 1]
-            for dz in (0, 1):
-                wz = frac[:, 2] if dz else 1 - frac[:, 2]
-                v = values[flat + (dx * sx + dy * sy + dz)]
-                out = out + wx * wy * wz * v
-    return out
+    # The eight corners in one gather, x-major, then three lerps: few operations, since at a
+    # few thousand points per query their count, forward and backward, sets the cost.
+    corners = torch.tensor([dx * sx + dy * sy + dz for dx in (0, 1) for dy in (0, 1)
+                            for dz in (0, 1)], device=flat.device)
+    v = values[flat[:, None] + corners].view(-1, 2, 2, 2).to(frac.dtype)
+    fx, fy, fz = frac.unbind(-1)
+    v = v[:, 0] + fx[:, None, None] * (v[:, 1] - v[:, 0])
+    v = v[:, 0] + fy[:, None] * (v[:, 1] - v[:, 0])
+    return v[:, 0] + fz * (v[:, 1] - v[:, 0])
 
 
 class GridSDF:

@@ -83,8 +83,10 @@ class BodySamples:
         """(..., N, 3) world positions: p_j + R_j · local."""
         j = torch.as_tensor(self.joint, device=fk.joints.device)
         loc = torch.as_tensor(self.local, dtype=fk.joints.dtype, device=fk.joints.device)
-        return fk.joints[..., j, :] + torch.einsum("...nab,nb->...na",
-                                                   fk.rotations[..., j, :, :], loc)
+        # index_select: its backward (an index_add) is far cheaper than fancy indexing's.
+        jd = fk.joints.dim() - 2
+        R = torch.index_select(fk.rotations, jd, j)
+        return torch.index_select(fk.joints, jd, j) + (R * loc[:, None, :]).sum(-1)
 
 
 # ---- the cello's signed distance -------------------------------------------------------------
@@ -160,10 +162,11 @@ def identity_6d(shape: Sequence[int], dtype: torch.dtype = torch.float32,
 
 def apply_deltas(base: torch.Tensor, delta6: torch.Tensor, joints: Sequence[int]) -> torch.Tensor:
     """Local rotations (..., 55, 3, 3): `base` with joints[k] turned by delta6[..., k, :]."""
-    out = base.expand(*delta6.shape[:-2], *base.shape[-3:]).clone()
+    out = base.expand(*delta6.shape[:-2], *base.shape[-3:])
     idx = torch.as_tensor(list(joints), device=base.device)
-    out[..., idx, :, :] = base[..., idx, :, :] @ rot6d_to_matrix(delta6)
-    return out
+    jd = out.dim() - 3
+    turned = torch.index_select(base, base.dim() - 3, idx) @ rot6d_to_matrix(delta6)
+    return out.index_copy(jd, idx, turned)
 
 
 def delta_vectors(base: torch.Tensor, local: torch.Tensor, joints: Sequence[int]) -> torch.Tensor:
@@ -171,7 +174,8 @@ def delta_vectors(base: torch.Tensor, local: torch.Tensor, joints: Sequence[int]
     frame: ≈ angle·axis when small and still growing up to a half turn, so that a prior on it
     cannot be dodged by flipping a joint round."""
     idx = torch.as_tensor(list(joints), device=base.device)
-    d = base[..., idx, :, :].transpose(-1, -2) @ local[..., idx, :, :]
+    d = (torch.index_select(base, base.dim() - 3, idx).transpose(-1, -2)
+         @ torch.index_select(local, local.dim() - 3, idx))
     return 2.0 * matrix_to_quaternion(d)[..., 1:]
 
 

@@ -514,6 +514,10 @@ class _Objective:
         # Thin parts (fingers, bow) query a short range, thick ones (arms, torso) a long one:
         # the range must exceed a point's radius for its penetration to be seen.
         self.thin = torch.as_tensor(self.samples.radius <= 0.02, device=dev)
+        # The selections as indices (index_select's backward is cheap, a mask's is not).
+        self.thin_idx, self.thick_idx = (torch.nonzero(m)[:, 0] for m in (self.thin, ~self.thin))
+        self.left_finger_idx, self.right_hand_idx, self.arm_idx = (
+            torch.nonzero(m)[:, 0] for m in (self.is_left_finger, self.is_right_hand, self.is_arm))
         self.sdf_thin = _cello_distance(geom, cfg, cfg.sdf_max_dist)
         self.sdf_thick = _cello_distance(geom, cfg, float(self.samples.radius.max()) + 0.05)
         self.sdf_bow = _cello_distance(geom, cfg, cfg.sdf_max_dist)
@@ -590,19 +594,19 @@ class _Objective:
         margin = torch.where(pressing, -cfg.pad_sink_m, torch.where(
             self.thin, cfg.collision_margin_m, cfg.thick_margin_m))
         pen = pts.new_zeros(())
-        for sdf, sel in ((self.sdf_thin, self.thin), (self.sdf_thick, ~self.thin)):
-            dist = sdf(pts[:, sel], refresh)
+        for sdf, sel in ((self.sdf_thin, self.thin_idx), (self.sdf_thick, self.thick_idx)):
+            dist = sdf(pts.index_select(1, sel), refresh)
             pen = pen + ik.hinge_mm(dist - self.rad[sel] - margin[:, sel]).sum()
         m = cfg.collision_margin_m
-        sel = self.is_left_finger
+        sel = self.left_finger_idx
         allowed = tg.may_touch[:, self.finger_index[sel]]
-        left = self.pairs("left_strings", pts[:, sel], self.nut, self.bridge,
+        left = self.pairs("left_strings", pts.index_select(1, sel), self.nut, self.bridge,
                           self.rad[sel, None] + self.string_r + m, refresh, ~allowed)
-        sel = self.is_right_hand
-        right = self.pairs("right_strings", pts[:, sel], self.nut, self.bridge,
+        sel = self.right_hand_idx
+        right = self.pairs("right_strings", pts.index_select(1, sel), self.nut, self.bridge,
                            self.rad[sel, None] + self.string_r + m, refresh)
-        arm = self.pairs("self", pts[:, self.is_arm], ta, tb,
-                         self.rad[self.is_arm, None] + self.torso_r, refresh)
+        arm = self.pairs("self", pts.index_select(1, self.arm_idx), ta, tb,
+                         self.rad[self.arm_idx, None] + self.torso_r, refresh)
         return {"penetration": w.penetration * pen,
                 "strings": w.strings * (ik.hinge_mm(left).sum() + ik.hinge_mm(right).sum()),
                 "self": w.self_collision * ik.hinge_mm(arm).sum()}
@@ -651,11 +655,13 @@ def _smoothness(fk: FKResult, local: torch.Tensor, bow_dir: torch.Tensor,
     finger[list(skeleton.LEFT_HAND_JOINTS + skeleton.RIGHT_HAND_JOINTS)] = True
     P = fk.joints * MM
     sc = w.smooth_scale_mm
-    cost = ik.smooth(P[:, ~finger], w.velocity, w.acceleration, sc, cont)
-    cost = cost + w.finger_smooth * ik.smooth(P[:, finger], w.velocity, w.acceleration, sc, cont)
+    arm, hand = torch.nonzero(~finger)[:, 0], torch.nonzero(finger)[:, 0]
+    cost = ik.smooth(P.index_select(1, arm), w.velocity, w.acceleration, sc, cont)
+    cost = cost + w.finger_smooth * ik.smooth(P.index_select(1, hand), w.velocity,
+                                            w.acceleration, sc, cont)
     cost = cost + w.finger_smooth * ik.smooth(fk.fingertips * MM, w.velocity, w.acceleration, sc,
                                             cont)
-    rot = local[:, list(PERFORMER_JOINTS)] * 100.0  # mm of travel 10 cm from the joint
+    rot = local.index_select(1, torch.as_tensor(PERFORMER_JOINTS, device=local.device)) * 100.0  # mm of travel 10 cm from the joint
     cost = cost + ik.smooth(rot, w.velocity, w.acceleration, sc, cont)
     b = bow_dir / bow_dir.norm(dim=-1, keepdim=True)
     return cost + ik.smooth(b, w.bow_smooth * 0.1, w.bow_smooth, 0.05, cont)

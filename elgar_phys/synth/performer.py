@@ -661,7 +661,8 @@ def _smoothness(fk: FKResult, local: torch.Tensor, bow_dir: torch.Tensor,
                                             w.acceleration, sc, cont)
     cost = cost + w.finger_smooth * ik.smooth(fk.fingertips * MM, w.velocity, w.acceleration, sc,
                                             cont)
-    rot = local.index_select(1, torch.as_tensor(PERFORMER_JOINTS, device=local.device)) * 100.0  # mm of travel 10 cm from the joint
+    moved = torch.as_tensor(PERFORMER_JOINTS, device=local.device)
+    rot = local.index_select(1, moved) * 100.0  # mm of travel 10 cm from the joint
     cost = cost + ik.smooth(rot, w.velocity, w.acceleration, sc, cont)
     b = bow_dir / bow_dir.norm(dim=-1, keepdim=True)
     return cost + ik.smooth(b, w.bow_smooth * 0.1, w.bow_smooth, 0.05, cont)

@@ -58,7 +58,10 @@ class PitchConfig:
     fmax: float = 1100.0  # Hz; covers the cello's practical range (C6 = 1046.5 Hz).
     method: str = "auto"  # "crepe" | "pyin" | "auto" (crepe if torchcrepe imports, else pyin)
     model: str = "full"  # torchcrepe capacity: "full" or "tiny"
-    decoder: str = "viterbi"  # CREPE bin decoding: "viterbi" (smooth path) or "argmax"
+    # CREPE bin decoding: "harmonic" (the Viterbi path and the voicing on the activations'
+    # harmonic salience, `elgar_phys.audio.salience`), "viterbi" (on the activations, as the
+    # features of the shipped models) or "argmax".
+    decoder: str = "harmonic"
     voicing_threshold: float = 0.5  # on the smoothed confidence
     confidence_filter: int = 3  # median-filter width (frames) for the confidence; 1 = none
     silence_db: float = -60.0  # frames quieter than this (RMS, dBFS) are unvoiced
@@ -76,8 +79,9 @@ class PitchConfig:
             raise ValueError(f"PitchConfig.method must be crepe, pyin or auto, not {self.method!r}")
         if self.model not in ("full", "tiny"):
             raise ValueError(f"PitchConfig.model must be full or tiny, not {self.model!r}")
-        if self.decoder not in ("viterbi", "argmax"):
-            raise ValueError(f"PitchConfig.decoder must be viterbi or argmax, not {self.decoder!r}")
+        if self.decoder not in ("harmonic", "viterbi", "argmax"):
+            raise ValueError("PitchConfig.decoder must be harmonic, viterbi or argmax, not "
+                             f"{self.decoder!r}")
         if not 0 < self.fmin < self.fmax:
             raise ValueError("PitchConfig needs 0 < fmin < fmax")
         if self.fps <= 0:
@@ -250,8 +254,12 @@ def _decode_crepe(acts: np.ndarray, samples: np.ndarray, config: PitchConfig):
     count = len(acts)
     bin_cents = CREPE_CENTS_OFFSET + CREPE_CENTS_PER_BIN * np.arange(CREPE_BINS)
     bin_hz = 10.0 * 2.0 ** (bin_cents / 1200.0)
+    if config.decoder == "harmonic":
+        from elgar_phys.audio.salience import SalienceConfig, harmonic_salience
+
+        acts = harmonic_salience(acts, bin_hz, SalienceConfig(fold_below_hz=config.fmin))
     acts[:, (bin_hz < config.fmin) | (bin_hz > config.fmax)] = 0.0
-    if config.decoder == "viterbi":
+    if config.decoder in ("harmonic", "viterbi"):
         path = _viterbi_bins(acts, config.fps)
     else:
         path = acts.argmax(axis=1)

@@ -82,6 +82,9 @@ def main() -> int:
                         help="default: the shipped model")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--refine", action="store_true", help="generate --refine")
+    parser.add_argument("--refine-pitch", choices=("check", "features"), default="check",
+                        help="with --refine: the pitch the projection plays (the check's track "
+                             "of the recording, the default, or the features' f0)")
     parser.add_argument("--etudes", nargs="+", default=None)
     parser.add_argument("--voices", nargs="+", default=None,
                         help="default: the evaluation-only fonts (with --selection: the "
@@ -130,7 +133,8 @@ def main() -> int:
                                   conditions=not args.no_conditions, seed=seed,
                                   steps=args.steps, refine=args.refine, device=args.device,
                                   role="selection" if args.selection else "evaluation",
-                                  pitch_model=args.pitch_model, revoice=args.revoice)
+                                  pitch_model=args.pitch_model, revoice=args.revoice,
+                                  refine_pitch=args.refine_pitch)
             rows += [dict(r, seed=seed, model=label or path) for r in run_benchmark(
                 model, config, progress=lambda r: print(
                     f"  {r['etude']:<18} {r['voice']:<22} played "

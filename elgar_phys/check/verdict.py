@@ -26,6 +26,19 @@ class VerdictConfig:
     device: str = "cpu"  # the check's warp queries (CheckConfig.device)
 
 
+def check_targets(audio: str | Path, num_frames: int, fps: float,
+                  config: VerdictConfig = VerdictConfig()):
+    """The playing targets the check measures a motion of `num_frames` against: the check's
+    own tracker on the recording (cached by the audio's hash), unsure frames left out."""
+    from elgar_phys.audio.f0 import PitchConfig
+    from elgar_phys.audio.targets import targets_from_audio
+
+    return targets_from_audio(audio, num_frames, fps,
+                              pitch_config=PitchConfig(model=config.pitch_model,
+                                                       device=config.device),
+                              unsure_below=config.unsure_below)
+
+
 def check_against(motion: Motion, audio: str | Path | None = None,
                   reference: Motion | None = None, thresholds: Thresholds | None = None,
                   config: VerdictConfig = VerdictConfig(), name: str = "motion",
@@ -33,14 +46,11 @@ def check_against(motion: Motion, audio: str | Path | None = None,
                   warn: Callable[[str], None] | None = None) -> CheckReport:
     """The check of `motion` against `audio` (or its own f0 without one); warnings (a length
     mismatch, a recording without playable pitch) go to `warn`."""
-    from elgar_phys.audio.f0 import PitchConfig
-    from elgar_phys.audio.targets import overlap_warning, targets_for_motion, targets_from_audio
+    from elgar_phys.audio.targets import overlap_warning, targets_for_motion
 
     warn = warn or (lambda message: None)
     if audio is not None:
-        targets = targets_from_audio(audio, motion.num_frames, motion.fps,
-                                     pitch_config=PitchConfig(model=config.pitch_model),
-                                     unsure_below=config.unsure_below)
+        targets = check_targets(audio, motion.num_frames, motion.fps, config)
         mismatch = overlap_warning(audio, motion_path or name, targets, motion.fps)
         if mismatch:
             warn(mismatch)

@@ -227,8 +227,10 @@ def _refine_options(args: argparse.Namespace) -> dict:
     given = {field: getattr(args, flag) for flag, field in _GUIDE_FLAGS.items()
              if getattr(args, flag) is not None}
     if not args.refine:
-        if given or args.guide or args.no_guide or args.refine_steps is not None:
-            raise UsageError("--guide, --guide-*, --no-guide and --refine-steps need --refine")
+        if (given or args.guide or args.no_guide or args.refine_steps is not None
+                or args.refine_pitch is not None):
+            raise UsageError("--guide, --guide-*, --no-guide, --refine-steps and --refine-pitch "
+                             "need --refine")
         return {}
     if args.no_guide and (given or args.guide):
         raise UsageError("--no-guide contradicts --guide and --guide-*")
@@ -236,6 +238,8 @@ def _refine_options(args: argparse.Namespace) -> dict:
     options = {"guide": GuidanceConfig(enabled=args.guide or bool(given), **given)}
     if args.refine_steps is not None:
         options["refine_steps"] = args.refine_steps
+    if args.refine_pitch is not None:
+        options["refine_pitch"] = args.refine_pitch
     return options
 
 
@@ -309,6 +313,9 @@ def register(subparsers) -> None:
     g.add_argument("--refine-steps", metavar="N", type=int, default=None,
                    help=f"budget of post-hoc L-BFGS steps, 0 = none; it stops earlier once "
                         f"the refinement's thresholds hold (default {GenerateConfig.refine_steps})")
+    g.add_argument("--refine-pitch", choices=("check", "features"), default=None,
+                   help="the pitch the projection plays: the check's own track of the recording "
+                        "(the default: what the check then measures) or the features' f0")
     p.add_argument("--no-check", action="store_true", help="skip the check summary")
     p.add_argument("--json", type=Path, default=None,
                    help="the check's full report (as `check --json` writes it)")

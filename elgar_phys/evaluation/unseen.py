@@ -46,6 +46,7 @@ class UnseenConfig:
     role: str = "evaluation"  # or "selection": the training fonts, for choosing a model
     pitch_model: str | None = None  # the features' tracker; None: the model's own
     revoice: bool = False  # the model hears the recording played again in its own voice
+    refine_pitch: str = "check"  # with refine: GenerateConfig.refine_pitch
 
     def __post_init__(self) -> None:
         if self.role not in ("evaluation", "selection"):
@@ -155,7 +156,7 @@ def run_piece(piece: Piece, model, config: UnseenConfig,
     from elgar_phys.pipeline.generate import (
         GenerateConfig,
         f0_from_features,
-        generate,
+        generate_detailed,
         recording_features,
     )
     from elgar_phys.synth.sound import write_wav
@@ -167,10 +168,10 @@ def run_piece(piece: Piece, model, config: UnseenConfig,
         path = write_wav(Path(tmp) / f"{piece.etude}.wav", piece.audio, piece.sample_rate)
         features = recording_features(spec, path, GenerateConfig(
             seed=config.seed, device=config.device, revoice=config.revoice))
-        motion = generate(features=features, checkpoint=model, seed=config.seed,
-                          guidance=config.guidance,
-                          steps=config.steps, device=config.device, refine=config.refine,
-                          warn=lambda msg: None)
+        motion = generate_detailed(path, features, model, GenerateConfig(
+            seed=config.seed, guidance=config.guidance, steps=config.steps,
+            device=config.device, refine_pitch=config.refine_pitch),
+            refine=config.refine, warn=lambda msg: None).motion
     if motions_dir is not None:
         from elgar_phys.motion.file import save_motion
         from elgar_phys.synth.variants import voice_tag

@@ -85,6 +85,10 @@ class GenerateConfig:
     # 2.0 mm and clip 4's from 15.0 to 6.5 mm and left the other three pieces as they were
     # (experiments/model_table.py --refine [--no-repair]); a sample that passes early is untouched.
     refine_repair: bool = True
+    # The pitch the projection plays: "check", the check's own track of the recording (what
+    # the verdict then measures; cached, so the check after it reads it again for nothing), or
+    # "features", the f0 of the features the model heard. Without a recording: the features'.
+    refine_pitch: str = "check"
     # The model hears the recording played again in the project's own voice (the notes of the
     # check's f0, elgar_phys.pipeline.revoice) rather than the recording itself.
     revoice: bool = False
@@ -103,6 +107,9 @@ class GenerateConfig:
         if self.refine_min_steps < 0 or self.refine_round_steps < 1:
             raise UsageError("GenerateConfig.refine_min_steps must be at least 0, "
                              "GenerateConfig.refine_round_steps at least 1")
+        if self.refine_pitch not in ("check", "features"):
+            raise UsageError("GenerateConfig.refine_pitch must be 'check' or 'features', not "
+                             f"{self.refine_pitch!r}")
         if self.guidance is not None and not (np.isfinite(self.guidance) and self.guidance >= 0):
             raise UsageError("GenerateConfig.guidance must be a number >= 0")
         if self.precision not in PRECISIONS:
@@ -498,6 +505,11 @@ def generate_detailed(audio: str | Path | None = None,
         from elgar_phys.physics.refine import RefineConfig, RepairConfig, refine_in_blocks
 
         # Tangent-plane SDF costs between exact queries; a check after each round.
+        if config.refine_pitch == "check" and audio is not None:
+            from elgar_phys.check.verdict import VerdictConfig, check_targets
+
+            targets = check_targets(audio, motion.num_frames, spec.fps,
+                                    VerdictConfig(device=config.device))
         refined, info = refine_in_blocks(motion, targets, RefineConfig(
             steps=config.refine_steps, min_steps=min(config.refine_min_steps, config.refine_steps),
             check_every=max(1, min(config.refine_round_steps, config.refine_steps)),

@@ -8,9 +8,10 @@
 does) and keeps CREPE full's and tiny's activations per piece (one `.npz` each); `table`
 decodes them with every decoder of `PitchConfig.decoder` and prints, over the steady frames of
 the written notes, the share tracked voiced and within 50 cents (what bench_unseen.py calls the
-f0's accuracy), the share left unvoiced, the share voiced off the note, and the share of the
-rests' frames called voiced. The selection set (training fonts) chooses; the evaluation fonts
-only measure.
+f0's accuracy), the share left unvoiced, the share voiced off the note, the share of the
+rests' frames called voiced, and the check's view: the share of steady frames it would mark
+unsure (`targets.UNSURE_BELOW`) and how many of those it keeps are right. The selection set
+(training fonts) chooses; the evaluation fonts only measure.
 """
 
 from __future__ import annotations
@@ -55,17 +56,21 @@ def render(args: argparse.Namespace) -> int:
     return 0
 
 
-def score(f0: np.ndarray, voiced: np.ndarray, written: np.ndarray, steady: np.ndarray
-          ) -> dict[str, float]:
+def score(f0: np.ndarray, voiced: np.ndarray, confidence: np.ndarray, written: np.ndarray,
+          steady: np.ndarray) -> dict[str, float]:
+    from elgar_phys.audio.targets import UNSURE_BELOW
     from elgar_phys.core.pitch import within_cents
 
     n = min(len(written), len(f0))
     f0, voiced, written, steady = f0[:n], voiced[:n], written[:n], steady[:n]
     right = voiced & within_cents(f0, written, 50.0)
     rests = written <= 0
+    sure = voiced & (confidence[:n] >= UNSURE_BELOW)  # what the check keeps
     return {"right": right[steady].mean(), "unvoiced": (~voiced)[steady].mean(),
             "off": (voiced & ~right)[steady].mean(),
-            "rests_voiced": voiced[rests].mean() if rests.any() else np.nan}
+            "rests_voiced": voiced[rests].mean() if rests.any() else np.nan,
+            "unsure": (voiced & ~sure)[steady].mean(),
+            "sure_right": right[steady & sure].mean() if (steady & sure).any() else np.nan}
 
 
 def table(args: argparse.Namespace) -> int:
@@ -76,8 +81,8 @@ def table(args: argparse.Namespace) -> int:
         print(f"no pieces in {args.tracks}")
         return 2
     print("| tracker | decoder | pieces | right % | worst piece % | pieces under 97 % "
-          "| unvoiced % | off the note % | rests voiced % |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+          "| unvoiced % | off the note % | rests voiced % | unsure % | sure frames right % |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     per_piece = []
     for model in MODELS:
         for decoder in DECODERS:
@@ -86,12 +91,14 @@ def table(args: argparse.Namespace) -> int:
             for file in files:
                 with np.load(file, allow_pickle=False) as d:
                     track = track_from_activations(d[f"acts_{model}"], d["samples"], config)
-                    rows.append(score(track.f0_hz, track.voiced, d["written"], d["steady"]))
+                    rows.append(score(track.f0_hz, track.voiced, track.confidence,
+                                      d["written"], d["steady"]))
             right = np.array([r["right"] for r in rows])
             mean = {k: 100 * np.nanmean([r[k] for r in rows]) for k in rows[0]}
             print(f"| CREPE {model} | {decoder} | {len(rows)} | {mean['right']:.1f} | "
                   f"{100 * right.min():.1f} | {int((right < 0.97).sum())} | "
-                  f"{mean['unvoiced']:.1f} | {mean['off']:.1f} | {mean['rests_voiced']:.1f} |")
+                  f"{mean['unvoiced']:.1f} | {mean['off']:.1f} | {mean['rests_voiced']:.1f} | "
+                  f"{mean['unsure']:.1f} | {mean['sure_right']:.1f} |")
             per_piece.append((f"{model} {decoder}", right))
     if args.per_piece:
         print()

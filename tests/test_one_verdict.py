@@ -50,3 +50,23 @@ def test_the_real_recording_gets_the_same_report_from_both(tmp_path, spd_dir):
     generated, checked = _both_reports(tmp_path, audio, refine=False)
     assert generated == checked
     assert np.isfinite(generated["summary"]["implied_pitch_accuracy"])
+
+
+@pytest.mark.parametrize("pitch", ["check", "features"])
+def test_the_projection_plays_the_pitch_it_is_told(tmp_path, pitch):
+    from elgar_phys.pipeline.generate import GenerateConfig, generate_detailed
+
+    audio = _phrase_recording(tmp_path / "p.wav")
+    result = generate_detailed(audio, config=GenerateConfig(steps=2, refine_steps=2,
+                                                            refine_pitch=pitch), refine=True)
+    source = result.targets.source
+    assert source.startswith("audio:crepe-full") if pitch == "check" else source == "features f0"
+    assert result.refine_info is not None
+
+
+def test_an_unknown_refine_pitch_is_refused():
+    from elgar_phys.errors import UsageError
+    from elgar_phys.pipeline.generate import GenerateConfig
+
+    with pytest.raises(UsageError, match="refine_pitch"):
+        GenerateConfig(refine_pitch="audio")

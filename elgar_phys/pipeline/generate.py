@@ -394,7 +394,9 @@ def with_targets(motion: Motion, f0: np.ndarray, voiced: np.ndarray,
 @dataclass
 class Generation:
     motion: Motion
-    targets: object | None  # elgar_phys.audio.targets.PlayingTargets from the features' f0
+    # elgar_phys.audio.targets.PlayingTargets: the projection's (GenerateConfig.refine_pitch) where
+    # it ran, else those of the features' f0
+    targets: object | None
     resting: bool  # no playing found: the performer at rest instead of a sample
     before_refine: Motion | None = None  # the sample (guided, if so) before the projection
     refine_info: object | None = None  # elgar_phys.physics.refine.RefineInfo

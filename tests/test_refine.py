@@ -464,3 +464,28 @@ def test_a_stuck_deep_run_is_blended_from_its_neighbours(clean):
     x_in, x_out = to_model_vector(faulty), to_model_vector(out)
     outside = [f for f in range(faulty.num_frames) if not a <= f < b]
     assert torch.allclose(x_in[outside], x_out[outside], atol=1e-6)
+
+
+def test_a_round_that_steps_into_nan_is_undone():
+    """The strong-Wolfe line search can interpolate a NaN step; the round is taken back, the
+    curvature history dropped, and the motion stays finite."""
+    from elgar_phys.physics.refine import RefineConfig, _optimizer, _solve
+
+    def objective(x, tg, refresh=False):
+        return {"total": (x ** 2).sum()}
+
+    x = torch.ones(4, 3, requires_grad=True)
+    opt = _optimizer(x, RefineConfig())
+    step = opt.step
+
+    def poisoned(closure):
+        step(closure)
+        with torch.no_grad():
+            x[0, 0] = float("nan")
+
+    opt.step = poisoned
+    start = x.detach().clone()
+    terms = _solve(objective, x, None, opt, 5, RefineConfig())
+    assert torch.equal(x.detach(), start)
+    assert torch.isfinite(terms["total"])
+    assert not opt.state

@@ -359,6 +359,7 @@ def _solve(objective: PhysicsObjective, x: torch.Tensor, tg: FrameTargets,
         last["total"].backward()
         return last["total"]
 
+    before = x.detach().clone()
     if isinstance(opt, torch.optim.LBFGS):
         opt.param_groups[0]["max_iter"] = steps
         opt.param_groups[0]["max_eval"] = int(steps * 1.25)
@@ -367,6 +368,14 @@ def _solve(objective: PhysicsObjective, x: torch.Tensor, tg: FrameTargets,
         for _ in range(steps):
             closure()
             opt.step()
+    if not torch.isfinite(x).all():
+        # The strong-Wolfe line search can interpolate a step of NaN from two trial points at
+        # one place; the round is undone and the curvature history, which led there, dropped.
+        with torch.no_grad():
+            x.copy_(before)
+        opt.state.clear()
+        first = True
+        closure()
     return last
 
 

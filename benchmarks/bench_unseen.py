@@ -82,6 +82,8 @@ def main() -> int:
                         help="default: the shipped model")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--refine", action="store_true", help="generate --refine")
+    parser.add_argument("--pitch-decoder", choices=("viterbi", "harmonic", "argmax"),
+                        default=None, help="the features' CREPE decoder (default: the model's)")
     parser.add_argument("--refine-pitch", choices=("check", "features"), default="check",
                         help="with --refine: the pitch the projection plays (the check's track "
                              "of the recording, the default, or the features' f0)")
@@ -134,6 +136,7 @@ def main() -> int:
                                   steps=args.steps, refine=args.refine, device=args.device,
                                   role="selection" if args.selection else "evaluation",
                                   pitch_model=args.pitch_model, revoice=args.revoice,
+                                  pitch_decoder=args.pitch_decoder,
                                   refine_pitch=args.refine_pitch)
             rows += [dict(r, seed=seed, model=label or path) for r in run_benchmark(
                 model, config, progress=lambda r: print(

@@ -45,6 +45,7 @@ class UnseenConfig:
     device: str = "cpu"
     role: str = "evaluation"  # or "selection": the training fonts, for choosing a model
     pitch_model: str | None = None  # the features' tracker; None: the model's own
+    pitch_decoder: str | None = None  # the features' CREPE decoder; None: the model's own
     revoice: bool = False  # the model hears the recording played again in its own voice
     refine_pitch: str = "check"  # with refine: GenerateConfig.refine_pitch
 
@@ -164,6 +165,8 @@ def run_piece(piece: Piece, model, config: UnseenConfig,
     spec = model.feature_spec
     if config.pitch_model is not None:
         spec = replace(spec, pitch_model=config.pitch_model)
+    if config.pitch_decoder is not None:
+        spec = replace(spec, pitch_decoder=config.pitch_decoder)
     with tempfile.TemporaryDirectory() as tmp:
         path = write_wav(Path(tmp) / f"{piece.etude}.wav", piece.audio, piece.sample_rate)
         features = recording_features(spec, path, GenerateConfig(

@@ -505,3 +505,22 @@ def test_point_clearance_is_exact_below_the_band(mesh: trimesh.Trimesh) -> None:
     assert np.all(got <= exact + 1e-6) and np.all(got[~near] >= band - 1e-6)
     np.testing.assert_array_equal(got < band, near)
     assert np.sum(np.abs(got - exact) > 1e-6) > 100  # far tiles kept their lower bound
+
+
+def test_near_point_queries_are_the_exact_queries_below_the_band(mesh: trimesh.Trimesh) -> None:
+    """The refinement's active palm points and their planes, from one query of the near tiles:
+    the points an exhaustive query puts below the band, and that query's results at them."""
+    from elgar_phys.scene.queries import near_point_queries
+
+    sdf = _check_sdf(mesh)
+    rng = np.random.default_rng(12)
+    t, q, band = 30, 70, 0.01
+    centres = _box(rng, t, [-0.35, -0.5, -0.15], [0.35, 0.5, 0.3])
+    pts = centres[:, None] + rng.normal(size=(t, q, 3)) * 0.02
+    flat, res = near_point_queries(sdf, pts, band, tile=16)
+    exact = sdf.signed_distance(pts.reshape(-1, 3))
+    want = np.flatnonzero(np.asarray(exact.sdf) < band)
+    assert len(want) > 100
+    np.testing.assert_array_equal(flat, want)
+    for got, full in zip(res, exact, strict=True):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(full)[want])

@@ -308,20 +308,22 @@ class SDFPairs:
         self.planes = LinearizedSDF(sdf)  # the tangent planes of mode "linear"
 
     def refresh(self, a: torch.Tensor, b: torch.Tensor) -> None:
-        from elgar_phys.scene.queries import capsule_depth, capsule_pieces, point_clearance
+        from elgar_phys.scene.queries import capsule_depth, capsule_pieces, near_point_queries
 
         m, c = a.shape[:2]
         A3 = a.detach().cpu().double().numpy()
         B3 = b.detach().cpu().double().numpy()
-        if self.samples == 1 and not self.radius.any() and np.array_equal(A3, B3):
-            # Points (a palm box's dense face grid): only those near the surface matter here.
-            clear = point_clearance(self.sdf, A3, self.band).reshape(-1)
-        else:
-            # The check's depth and sampling density: a capsule crossing an edge between two
-            # of a sparse set of samples would be clear here and deep in the check.
-            clear = -capsule_depth(self.sdf, A3, B3, self.radius).reshape(-1)
-        near = np.flatnonzero(clear < self.band)
         like = dict(dtype=a.dtype, device=a.device)
+        if self.samples == 1 and not self.radius.any() and np.array_equal(A3, B3):
+            # Points (a palm box's dense face grid): only those near the surface matter, and
+            # the query that finds them is the one the planes are made from.
+            flat, res = near_point_queries(self.sdf, A3, self.band)
+            self._adopt(flat, np.full(len(flat), 0.5), res, m, c, like)
+            return
+        # The check's depth and sampling density: a capsule crossing an edge between two of a
+        # sparse set of samples would be clear here and deep in the check.
+        clear = -capsule_depth(self.sdf, A3, B3, self.radius).reshape(-1)
+        near = np.flatnonzero(clear < self.band)
         if not near.size:
             empty = torch.zeros(0, dtype=torch.long, device=a.device)
             self.index = (empty, torch.zeros(0, **like), torch.zeros(0, **like), empty)
@@ -340,13 +342,19 @@ class SDFPairs:
         res = self.sdf.signed_distance(p)
         value = np.asarray(res.sdf, dtype=np.float64) - r[owner]
         keep = np.flatnonzero(value < self.band)
-        flat = owner[keep]
-        self.index = (torch.as_tensor(flat, device=a.device),
-                      torch.as_tensor(u[keep], **like),
+        self._adopt(owner[keep], u[keep], type(res)(*(np.asarray(x)[keep] for x in res)), m, c,
+                    like)
+
+    def _adopt(self, flat: np.ndarray, u: np.ndarray, res, m: int, c: int, like: dict) -> None:
+        """Keep the samples at axis parameter `u` of capsules `flat` (of m frames × c) and the
+        query `res` made at them as the active set."""
+        r = np.tile(self.radius, m)
+        self.index = (torch.as_tensor(flat, device=like["device"]),
+                      torch.as_tensor(u, **like),
                       torch.as_tensor(r[flat] + np.tile(self.margin, m)[flat], **like),
-                      torch.as_tensor(flat // c, device=a.device))
+                      torch.as_tensor(flat // c, device=like["device"]))
         if self.mode == "linear":
-            self.planes.adopt(res, (len(keep), 3), like, keep)
+            self.planes.adopt(res, (len(flat), 3), like)
 
     def __call__(self, a: torch.Tensor, b: torch.Tensor, refresh: bool
                  ) -> tuple[torch.Tensor, torch.Tensor]:

@@ -163,6 +163,28 @@ def point_clearance(sdf, points: np.ndarray, band: float, tile: int = POINT_TILE
     return out.reshape(t, -1)[:, :q]
 
 
+def near_point_queries(sdf, points: np.ndarray, band: float, tile: int = POINT_TILE):
+    """(flat indices into the T·Q points (T, Q, 3) whose signed distance is below `band`, the
+    exact query result at them): `point_clearance` without a second query of the near points.
+    """
+    t, q = points.shape[:2]
+    if not sdf.device.is_cpu or t * q == 0:
+        res = sdf.signed_distance(points.reshape(-1, 3))
+        near = np.flatnonzero(np.asarray(res.sdf) < band)
+        return near, type(res)(*(np.asarray(a)[near] for a in res))
+    sets = _tiles(points, tile)
+    per_frame = sets.shape[0] // t
+    close = np.flatnonzero(sdf.point_set_clearance(sets) < band)
+    res = sdf.signed_distance(sets[close].reshape(-1, 3))
+    # Tile k, place e is frame k // per_frame, point (k % per_frame) · tile + e (a padded
+    # place repeats the frame's last point and is left out).
+    k = np.repeat(close, tile)
+    point = (k % per_frame) * tile + np.tile(np.arange(tile), len(close))
+    keep = np.flatnonzero((point < q) & (np.asarray(res.sdf) < band))
+    flat = (k // per_frame) * q + point
+    return flat[keep], type(res)(*(np.asarray(a)[keep] for a in res))
+
+
 def _capsule_depth_on_device(sdf, a, b, r) -> np.ndarray:
     """`capsule_depth` with the pieces (frames × pieces, the bulk of its host work) made,
     queried and reduced to capsules in torch on the SDF's CUDA device."""

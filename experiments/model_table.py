@@ -62,7 +62,8 @@ def evaluate(data: Path, names: list[str], checkpoint: str, steps: int, guidance
                                           GenerateConfig(seed=seed, device=device, revoice=True))
         config = GenerateConfig(seed=seed, guidance=guidance, steps=steps, device=device,
                                 refine_repair=repair, guide=GuidanceConfig(enabled=guide))
-        motion = generate_detailed(features=features, checkpoint=model, config=config,
+        # The clip's recording goes along, as a user's would: `--refine` plays its pitch.
+        motion = generate_detailed(data / "clips" / f"{name}.wav", features, model, config,
                                    refine=refine).motion
         reference = load_motion(data / "clips" / f"{name}.npz")
         targets = targets_from_audio(data / "clips" / f"{name}.wav", motion.num_frames,

@@ -34,8 +34,7 @@ def check_targets(audio: str | Path, num_frames: int, fps: float,
     from elgar_phys.audio.targets import targets_from_audio
 
     return targets_from_audio(audio, num_frames, fps,
-                              pitch_config=PitchConfig(model=config.pitch_model,
-                                                       device=config.device),
+                              pitch_config=PitchConfig(model=config.pitch_model),
                               unsure_below=config.unsure_below)
 
 

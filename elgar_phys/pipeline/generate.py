@@ -508,10 +508,9 @@ def generate_detailed(audio: str | Path | None = None,
 
         # Tangent-plane SDF costs between exact queries; a check after each round.
         if config.refine_pitch == "check" and audio is not None:
-            from elgar_phys.check.verdict import VerdictConfig, check_targets
+            from elgar_phys.check.verdict import check_targets
 
-            targets = check_targets(audio, motion.num_frames, spec.fps,
-                                    VerdictConfig(device=config.device))
+            targets = check_targets(audio, motion.num_frames, spec.fps)
         refined, info = refine_in_blocks(motion, targets, RefineConfig(
             steps=config.refine_steps, min_steps=min(config.refine_min_steps, config.refine_steps),
             check_every=max(1, min(config.refine_round_steps, config.refine_steps)),

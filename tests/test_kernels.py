@@ -524,3 +524,5 @@ def test_near_point_queries_are_the_exact_queries_below_the_band(mesh: trimesh.T
     np.testing.assert_array_equal(flat, want)
     for got, full in zip(res, exact, strict=True):
         np.testing.assert_array_equal(np.asarray(got), np.asarray(full)[want])
+    far, none = near_point_queries(sdf, pts + 5.0, band, tile=16)  # metres away from the mesh
+    assert far.size == 0 and none is None

@@ -318,15 +318,17 @@ class SDFPairs:
             # Points (a palm box's dense face grid): only those near the surface matter, and
             # the query that finds them is the one the planes are made from.
             flat, res = near_point_queries(self.sdf, A3, self.band)
-            self._adopt(flat, np.full(len(flat), 0.5), res, m, c, like)
+            if res is None:
+                self._none_near(like)
+            else:
+                self._adopt(flat, np.full(len(flat), 0.5), res, m, c, like)
             return
         # The check's depth and sampling density: a capsule crossing an edge between two of a
         # sparse set of samples would be clear here and deep in the check.
         clear = -capsule_depth(self.sdf, A3, B3, self.radius).reshape(-1)
         near = np.flatnonzero(clear < self.band)
         if not near.size:
-            empty = torch.zeros(0, dtype=torch.long, device=a.device)
-            self.index = (empty, torch.zeros(0, **like), torch.zeros(0, **like), empty)
+            self._none_near(like)
             return
         A, B = A3.reshape(-1, 3), B3.reshape(-1, 3)
         r = np.tile(self.radius, m)
@@ -344,6 +346,10 @@ class SDFPairs:
         keep = np.flatnonzero(value < self.band)
         self._adopt(owner[keep], u[keep], type(res)(*(np.asarray(x)[keep] for x in res)), m, c,
                     like)
+
+    def _none_near(self, like: dict) -> None:
+        empty = torch.zeros(0, dtype=torch.long, device=like["device"])
+        self.index = (empty, torch.zeros(0, **like), torch.zeros(0, **like), empty)
 
     def _adopt(self, flat: np.ndarray, u: np.ndarray, res, m: int, c: int, like: dict) -> None:
         """Keep the samples at axis parameter `u` of capsules `flat` (of m frames × c) and the

@@ -165,16 +165,21 @@ def point_clearance(sdf, points: np.ndarray, band: float, tile: int = POINT_TILE
 
 def near_point_queries(sdf, points: np.ndarray, band: float, tile: int = POINT_TILE):
     """(flat indices into the T·Q points (T, Q, 3) whose signed distance is below `band`, the
-    exact query result at them): `point_clearance` without a second query of the near points.
-    """
+    exact query result at them, None where there are none): `point_clearance` and a query of
+    the near points in one, each near point queried once on the CPU."""
     t, q = points.shape[:2]
     if not sdf.device.is_cpu or t * q == 0:
-        res = sdf.signed_distance(points.reshape(-1, 3))
-        near = np.flatnonzero(np.asarray(res.sdf) < band)
-        return near, type(res)(*(np.asarray(a)[near] for a in res))
+        near = np.flatnonzero(point_clearance(sdf, points, band, tile).reshape(-1) < band)
+        if not near.size:
+            return near, None
+        res = sdf.signed_distance(points.reshape(-1, 3)[near])
+        keep = np.flatnonzero(np.asarray(res.sdf) < band)
+        return near[keep], type(res)(*(np.asarray(a)[keep] for a in res))
     sets = _tiles(points, tile)
     per_frame = sets.shape[0] // t
     close = np.flatnonzero(sdf.point_set_clearance(sets) < band)
+    if not close.size:
+        return close, None
     res = sdf.signed_distance(sets[close].reshape(-1, 3))
     # Tile k, place e is frame k // per_frame, point (k % per_frame) · tile + e (a padded
     # place repeats the frame's last point and is left out).

@@ -17,8 +17,10 @@ hold, at most N steps.
 `generate --refine` against plain generation with the shipped model (or `--checkpoint`), in one
 run per recording: plain, post-hoc projection only (the default), guided sampling + post-hoc
 projection, and guided sampling alone (`--refine-steps 0`). Features are computed once and cut
-to `--max-seconds`; their time counts towards generation. Prints the check's figures (without
-MuJoCo), the projection steps taken and the objective per frame of each result, the time of
+to `--max-seconds`; their time counts towards generation. The check's pitch track of the
+recording is made first (the check after a generation makes it anyway; the projection plays it)
+and every row is measured against it. Prints the check's figures (without MuJoCo), the
+projection steps taken and the objective per frame of each result, the time of
 each part, and what guidance and projection add to the plain generation time (the target: at
 most 50 %).
 """
@@ -111,13 +113,18 @@ def bench_generate(args) -> None:
     print(f"one-off warm-up (CREPE, SDFs, kernels, left out): {time.perf_counter() - tic:.1f} s")
     print(f"{args.threads} torch thread(s), DDIM {args.ddim_steps}, seed {args.seed}; guided: "
           f"{modes['guided + post-hoc']['config']['guide']}")
+    from elgar_phys.check.verdict import check_targets
+
     for audio in args.audio:
-        path = None if audio == "demo" else audio
+        path = gen.demo_audio_path() if audio == "demo" else audio
         tic = time.perf_counter()
         feats = gen.input_features(spec, path)
         full_s = len(feats) / spec.fps
         feats = feats[: int(round(args.max_seconds * spec.fps))]
         features_s = (time.perf_counter() - tic) * len(feats) / spec.fps / full_s
+        # The check's pitch track: what every row is measured against and the projection
+        # plays; made here, before the timed rows, as the check after a generation makes it.
+        checked = check_targets(path, len(feats), spec.fps)
         print(f"\n{audio}: {len(feats) / spec.fps:.1f} s (features {features_s:.2f} s, "
               f"scaled from {full_s:.1f} s)")
         print(f"{'mode':<18} {'sample s':>8} {'guide s':>7} {'targets s':>9} {'refine s':>8} "
@@ -127,8 +134,7 @@ def bench_generate(args) -> None:
         plain_s = plain_sampling = None
         for name, mode in modes.items():
             config = gen.GenerateConfig(seed=args.seed, steps=args.ddim_steps, **mode["config"])
-            r = gen.generate_detailed(features=feats, checkpoint=model, config=config,
-                                      refine=mode["refine"])
+            r = gen.generate_detailed(path, feats, model, config, refine=mode["refine"])
             t = r.timings
             guide_s = r.guidance.seconds if r.guidance is not None else 0.0
             refine_s = t.get("refine", 0.0)
@@ -139,7 +145,7 @@ def bench_generate(args) -> None:
             # as wall time, the sampling's growth over the plain run (noisier on a busy machine).
             added = 100.0 * (guide_s + refine_s) / plain_s
             wall = 100.0 * (t["sampling"] - plain_sampling + refine_s) / plain_s
-            f = _figures(r.motion, r.targets)
+            f = _figures(r.motion, checked)
             steps = r.refine_info.steps if r.refine_info is not None else 0
             print(f"{name:<18} {t['sampling']:8.2f} {guide_s:7.2f} {t['targets']:9.2f} "
                   f"{refine_s:8.2f} {added:7.0f} {wall:8.0f} {f['fcd']:7.2f} {f['bsd']:7.2f} "

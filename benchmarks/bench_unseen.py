@@ -84,9 +84,9 @@ def main() -> int:
     parser.add_argument("--refine", action="store_true", help="generate --refine")
     parser.add_argument("--pitch-decoder", choices=("viterbi", "harmonic", "argmax"),
                         default=None, help="the features' CREPE decoder (default: the model's)")
-    parser.add_argument("--refine-pitch", choices=("check", "features"), default="check",
+    parser.add_argument("--refine-pitch", choices=("check", "features"), default=None,
                         help="with --refine: the pitch the projection plays (the check's track "
-                             "of the recording, the default, or the features' f0)")
+                             "of the recording or the features' f0; default: generate's)")
     parser.add_argument("--etudes", nargs="+", default=None)
     parser.add_argument("--voices", nargs="+", default=None,
                         help="default: the evaluation-only fonts (with --selection: the "

@@ -16,8 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-CENTS_PER_BIN = 20.0
-
 
 @dataclass(frozen=True)
 class SalienceConfig:
@@ -27,22 +25,23 @@ class SalienceConfig:
     fold_below_hz: float = 60.0  # readings below this move up an octave (the cello: C2 65 Hz)
 
 
-def _bins(ratio: float) -> int:
-    return int(round(1200.0 * np.log2(ratio) / CENTS_PER_BIN))
-
-
 def harmonic_salience(acts: np.ndarray, bin_hz: np.ndarray,
                       config: SalienceConfig = SalienceConfig()) -> np.ndarray:
     """(T, B) salience in [0, 1] of (T, B) activations on bins of frequency `bin_hz`."""
     a = np.array(acts, dtype=np.float32)
-    octave = _bins(2.0)
+    per_bin = np.log2(bin_hz[1] / bin_hz[0])  # octaves: the bins are evenly spaced in pitch
+
+    def bins(ratio: float) -> int:
+        return int(round(np.log2(ratio) / per_bin))
+
+    octave = bins(2.0)
     low = np.flatnonzero(bin_hz < config.fold_below_hz)
     low = low[low + octave < a.shape[1]]
     a[:, low + octave] = np.maximum(a[:, low + octave], a[:, low])
     a[:, bin_hz < config.fold_below_hz] = 0.0
     salience = a.copy()
     for k in range(2, config.harmonics + 1):
-        h = _bins(float(k))
+        h = bins(float(k))
         if h < a.shape[1]:
             salience[:, :-h] += config.share * a[:, h:]
     salience = np.where(a >= config.min_activation, salience, a)

@@ -47,7 +47,7 @@ class UnseenConfig:
     pitch_model: str | None = None  # the features' tracker; None: the model's own
     pitch_decoder: str | None = None  # the features' CREPE decoder; None: the model's own
     revoice: bool = False  # the model hears the recording played again in its own voice
-    refine_pitch: str = "check"  # with refine: GenerateConfig.refine_pitch
+    refine_pitch: str | None = None  # with refine: GenerateConfig.refine_pitch; None: its own
 
     def __post_init__(self) -> None:
         if self.role not in ("evaluation", "selection"):
@@ -171,10 +171,10 @@ def run_piece(piece: Piece, model, config: UnseenConfig,
         path = write_wav(Path(tmp) / f"{piece.etude}.wav", piece.audio, piece.sample_rate)
         features = recording_features(spec, path, GenerateConfig(
             seed=config.seed, device=config.device, revoice=config.revoice))
+        options = {} if config.refine_pitch is None else {"refine_pitch": config.refine_pitch}
         motion = generate_detailed(path, features, model, GenerateConfig(
             seed=config.seed, guidance=config.guidance, steps=config.steps,
-            device=config.device, refine_pitch=config.refine_pitch),
-            refine=config.refine, warn=lambda msg: None).motion
+            device=config.device, **options), refine=config.refine, warn=lambda msg: None).motion
     if motions_dir is not None:
         from elgar_phys.motion.file import save_motion
         from elgar_phys.synth.variants import voice_tag

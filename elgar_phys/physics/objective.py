@@ -344,23 +344,23 @@ class SDFPairs:
         res = self.sdf.signed_distance(p)
         value = np.asarray(res.sdf, dtype=np.float64) - r[owner]
         keep = np.flatnonzero(value < self.band)
-        self._adopt(owner[keep], u[keep], type(res)(*(np.asarray(x)[keep] for x in res)), m, c,
-                    like)
+        self._adopt(owner[keep], u[keep], res, m, c, like, rows=keep)
 
     def _none_near(self, like: dict) -> None:
         empty = torch.zeros(0, dtype=torch.long, device=like["device"])
         self.index = (empty, torch.zeros(0, **like), torch.zeros(0, **like), empty)
 
-    def _adopt(self, flat: np.ndarray, u: np.ndarray, res, m: int, c: int, like: dict) -> None:
+    def _adopt(self, flat: np.ndarray, u: np.ndarray, res, m: int, c: int, like: dict,
+               rows: np.ndarray | None = None) -> None:
         """Keep the samples at axis parameter `u` of capsules `flat` (of m frames × c) and the
-        query `res` made at them as the active set."""
+        query `res` made at them (its `rows`, all if None) as the active set."""
         r = np.tile(self.radius, m)
         self.index = (torch.as_tensor(flat, device=like["device"]),
                       torch.as_tensor(u, **like),
                       torch.as_tensor(r[flat] + np.tile(self.margin, m)[flat], **like),
                       torch.as_tensor(flat // c, device=like["device"]))
         if self.mode == "linear":
-            self.planes.adopt(res, (len(flat), 3), like)
+            self.planes.adopt(res, (len(flat), 3), like, rows)
 
     def __call__(self, a: torch.Tensor, b: torch.Tensor, refresh: bool
                  ) -> tuple[torch.Tensor, torch.Tensor]:

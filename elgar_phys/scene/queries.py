@@ -174,7 +174,7 @@ def near_point_queries(sdf, points: np.ndarray, band: float, tile: int = POINT_T
             return near, None
         res = sdf.signed_distance(points.reshape(-1, 3)[near])
         keep = np.flatnonzero(np.asarray(res.sdf) < band)
-        return near[keep], type(res)(*(np.asarray(a)[keep] for a in res))
+        return near[keep], result_rows(res, keep)
     sets = _tiles(points, tile)
     per_frame = sets.shape[0] // t
     close = np.flatnonzero(sdf.point_set_clearance(sets) < band)
@@ -187,7 +187,12 @@ def near_point_queries(sdf, points: np.ndarray, band: float, tile: int = POINT_T
     point = (k % per_frame) * tile + np.tile(np.arange(tile), len(close))
     keep = np.flatnonzero((point < q) & (np.asarray(res.sdf) < band))
     flat = (k // per_frame) * q + point
-    return flat[keep], type(res)(*(np.asarray(a)[keep] for a in res))
+    return flat[keep], result_rows(res, keep)
+
+
+def result_rows(res, rows: np.ndarray):
+    """The `rows` of a query result (`SDFResult`), as numpy arrays."""
+    return type(res)(*(np.asarray(a)[rows] for a in res))
 
 
 def _capsule_depth_on_device(sdf, a, b, r) -> np.ndarray:

@@ -13,6 +13,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -648,20 +649,25 @@ class _Objective:
         return terms
 
 
+@lru_cache(maxsize=4)
+def _joint_groups(device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(arm and body joints, finger joints, the joints the performer turns) as indices."""
+    hand = sorted(skeleton.LEFT_HAND_JOINTS + skeleton.RIGHT_HAND_JOINTS)
+    arm = [j for j in range(skeleton.NUM_JOINTS) if j not in set(hand)]
+    return tuple(torch.as_tensor(list(j), device=device) for j in (arm, hand, PERFORMER_JOINTS))
+
+
 def _smoothness(fk: FKResult, local: torch.Tensor, bow_dir: torch.Tensor,
                 w: PerformerWeights, cont: ik.Continuity) -> torch.Tensor:
     """Joint, fingertip and bow motion over time; fingers may move faster than the arm."""
-    finger = torch.zeros(skeleton.NUM_JOINTS, dtype=torch.bool, device=local.device)
-    finger[list(skeleton.LEFT_HAND_JOINTS + skeleton.RIGHT_HAND_JOINTS)] = True
+    arm, hand, moved = _joint_groups(local.device)
     P = fk.joints * MM
     sc = w.smooth_scale_mm
-    arm, hand = torch.nonzero(~finger)[:, 0], torch.nonzero(finger)[:, 0]
     cost = ik.smooth(P.index_select(1, arm), w.velocity, w.acceleration, sc, cont)
     cost = cost + w.finger_smooth * ik.smooth(P.index_select(1, hand), w.velocity,
                                             w.acceleration, sc, cont)
     cost = cost + w.finger_smooth * ik.smooth(fk.fingertips * MM, w.velocity, w.acceleration, sc,
                                             cont)
-    moved = torch.as_tensor(PERFORMER_JOINTS, device=local.device)
     rot = local.index_select(1, moved) * 100.0  # mm of travel 10 cm from the joint
     cost = cost + ik.smooth(rot, w.velocity, w.acceleration, sc, cont)
     b = bow_dir / bow_dir.norm(dim=-1, keepdim=True)
